@@ -237,38 +237,53 @@ class Env:
         info = dict(info, final_obs=obs)
         return jnp.where(over, reset_obs, obs), next_state, reward, done, info
 
+    def batch_reset(self, keys: jax.Array) -> tuple[jax.Array, EnvState]:
+        """`reset` over a batch: `keys: [E]` → `(obs: [E, N, O], states)`."""
+        return jax.vmap(self.reset)(keys)
+
+    def batch_step_autoreset(self, key: jax.Array, states: EnvState, actions: jax.Array):
+        """`step_autoreset` over E envs (`actions: [E, N, 2]`), equal to vmapping it, but the
+        fresh episodes are drawn only on steps where some env ended (1 step in 25 when
+        episodes run in lockstep), which saves the reset's cost on the other steps."""
+        num_envs = actions.shape[0]
+        key_step, key_reset = jax.random.split(key)
+        obs, next_states, reward, done, info = jax.vmap(self.step)(jax.random.split(key_step, num_envs), states, actions)
+        over = done.episode_over
+
+        def restart(args):
+            obs, next_states = args
+            reset_obs, reset_states = self.batch_reset(jax.random.split(key_reset, num_envs))
+            pick = lambda r, s: jnp.where(over.reshape(over.shape + (1,) * (s.ndim - 1)), r, s)
+            return pick(reset_obs, obs), jax.tree.map(pick, reset_states, next_states)
+
+        new_obs, next_states = jax.lax.cond(jnp.any(over), restart, lambda args: args, (obs, next_states))
+        return new_obs, next_states, reward, done, dict(info, final_obs=obs)
+
     def _step_scenario(self, index: int, key: jax.Array, state: EnvState, actions: jax.Array):
         p = self.scenarios[index]
         n, k = p.num_guards, p.num_bystanders
         key_walk, key_noise = jax.random.split(key)
         guard_force = p.guard_sensitivity * jnp.clip(actions.astype(jnp.float32), -1.0, 1.0)
 
-        by_vip = physics.safe_norm(state.bystander_pos - state.vip_pos)
-        vip_free = ~jnp.any(by_vip < p.vip_stop_radius)
+        vip_free = ~jnp.any(jnp.sum(jnp.square(state.bystander_pos - state.vip_pos), axis=-1) < p.vip_stop_radius**2)
         vip_force = jnp.where(vip_free, p.vip_force * physics.unit(state.vip_goal - state.vip_pos), 0.0)
 
         by_force, walker_target, walker_wait = _bystander_forces(p, state, key_walk, key_noise)
 
-        pos = jnp.concatenate([state.vip_pos[None], state.guard_pos, state.bystander_pos, state.landmarks])
-        vel = jnp.concatenate([state.vip_vel[None], state.guard_vel, state.bystander_vel, jnp.zeros_like(state.landmarks)])
-        pad = state.landmarks.shape[0]
-        size = jnp.concatenate([
-            jnp.full(1, p.vip_size), jnp.full(n, p.guard_size), jnp.full(k, p.bystander_size), jnp.full(pad, p.landmark_size)
-        ])
-        collide = jnp.concatenate([jnp.ones(1 + n + k, bool), state.landmark_mask & p.landmarks_collide])
-        movable = jnp.concatenate([jnp.ones(1 + n + k, bool), jnp.zeros(pad, bool)])
-        max_speed = jnp.concatenate([
-            jnp.full(1, p.vip_max_speed), jnp.full(n, jnp.inf), jnp.full(k, p.bystander_max_speed), jnp.zeros(pad)
-        ])
-        force = jnp.concatenate([vip_force[None], guard_force, by_force, jnp.zeros((pad, 2))])
-        force = force + physics.contact_forces(
-            pos, size, collide, movable, contact_force=p.contact_force, margin=p.contact_margin
-        )
+        # Only the VIP, guards and bystanders move; landmarks push them only where they collide.
+        pos = jnp.concatenate([state.vip_pos[None], state.guard_pos, state.bystander_pos])
+        vel = jnp.concatenate([state.vip_vel[None], state.guard_vel, state.bystander_vel])
+        size = jnp.concatenate([jnp.full(1, p.vip_size), jnp.full(n, p.guard_size), jnp.full(k, p.bystander_size)])
+        max_speed = jnp.concatenate([jnp.full(1, p.vip_max_speed), jnp.full(n, jnp.inf), jnp.full(k, p.bystander_max_speed)])
+        force = jnp.concatenate([vip_force[None], guard_force, by_force])
+        contact = dict(contact_force=p.contact_force, margin=p.contact_margin)
+        force = force + physics.pair_contact_forces(pos, size, pos, size, same=True, **contact)
+        if p.landmarks_collide:
+            landmark_size = jnp.full(state.landmarks.shape[0], p.landmark_size)
+            force = force + physics.pair_contact_forces(pos, size, state.landmarks, landmark_size, state.landmark_mask, **contact)
         new_pos, new_vel = physics.integrate(pos, vel, force, damping=p.damping, dt=p.dt, max_speed=max_speed)
-        new_pos = jnp.where(movable[:, None], new_pos, pos)
-        new_vel = jnp.where(movable[:, None], new_vel, 0.0)
 
-        bystander_pos = new_pos[1 + n : 1 + n + k]
+        bystander_pos = new_pos[1 + n :]
         if p.behaviour == "stream":
             y = bystander_pos[:, 1]
             bystander_pos = bystander_pos.at[:, 1].set(jnp.where(y > 1.0, y - 2.0, jnp.where(y < -1.0, y + 2.0, y)))
@@ -279,7 +294,7 @@ class Env:
             guard_pos=new_pos[1 : 1 + n],
             guard_vel=new_vel[1 : 1 + n],
             bystander_pos=bystander_pos,
-            bystander_vel=new_vel[1 + n : 1 + n + k],
+            bystander_vel=new_vel[1 + n :],
             walker_target=walker_target,
             walker_wait=walker_wait,
             t=state.t + 1,
@@ -306,21 +321,27 @@ class Env:
         return observe(p, state), state, reward, done, info
 
 
+def first_argmin(x: jax.Array) -> jax.Array:
+    """`jnp.argmin(x, axis=-1)` from two plain reductions (XLA's CPU argmin is 4x slower)."""
+    index = jnp.arange(x.shape[-1], dtype=jnp.int32)
+    return jnp.min(jnp.where(x == jnp.min(x, axis=-1, keepdims=True), index, x.shape[-1]), axis=-1)
+
+
 def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, key_noise: jax.Array):
     """`(force: [K, 2], walker_target: [K], walker_wait: [K])` of the scenario's bystanders."""
     k = p.num_bystanders
-    guard_dist = physics.safe_norm(state.bystander_pos[:, None, :] - state.guard_pos[None, :, :])  # [K, N]
+    guard_sq = jnp.sum(jnp.square(state.bystander_pos[:, None, :] - state.guard_pos[None, :, :]), axis=-1)  # [K, N]
     if p.behaviour == "waypoint":
         count = p.landmark_count
         landmarks = state.landmarks[:count]
-        frozen = jnp.any(guard_dist < p.walker_freeze_radius, axis=-1)
+        frozen = jnp.any(guard_sq < p.walker_freeze_radius**2, axis=-1)
         target_pos = landmarks[state.walker_target]
         arrived = physics.safe_norm(target_pos - state.bystander_pos) < p.arrive_radius
-        draw = jax.random.randint(key_walk, (k,), 0, count - 1)
+        draw = jnp.minimum(jax.random.uniform(key_walk, (k,)) * (count - 1), count - 2).astype(jnp.int32)
         fresh = draw + (draw >= state.walker_target)  # uniform over the other landmarks
         wait = jnp.where(frozen, state.walker_wait + 1, 0)
         waited_out = wait > p.wait_limit
-        nearest = jnp.argmin(physics.safe_norm(state.bystander_pos[:, None, :] - landmarks[None]), axis=-1)
+        nearest = first_argmin(jnp.sum(jnp.square(state.bystander_pos[:, None, :] - landmarks[None]), axis=-1))
         target = jnp.where(arrived, fresh, state.walker_target)
         target = jnp.where(waited_out, nearest, target).astype(jnp.int32)
         wait = jnp.where(waited_out, 0, wait).astype(jnp.int32)
@@ -335,10 +356,10 @@ def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, k
         theta = jax.random.uniform(key_noise, (k,), minval=-p.street_noise, maxval=p.street_noise)
         cos, sin = jnp.cos(theta), jnp.sin(theta)
         rotated = jnp.stack([cos * heading[:, 0] - sin * heading[:, 1], sin * heading[:, 0] + cos * heading[:, 1]], -1)
-        frozen = jnp.any(guard_dist < p.street_freeze_radius, axis=-1)
+        frozen = jnp.any(guard_sq < p.street_freeze_radius**2, axis=-1)
         force = jnp.where(frozen[:, None], 0.0, p.street_force * rotated)
         return force, state.walker_target, state.walker_wait
-    frozen = jnp.any(guard_dist < p.walker_freeze_radius, axis=-1)
+    frozen = jnp.any(guard_sq < p.walker_freeze_radius**2, axis=-1)
     is_attacker = (jnp.arange(k) == state.attacker) & ~frozen
     charge = p.attacker_force * physics.unit(state.vip_pos - state.bystander_pos)
     return jnp.where(is_attacker[:, None], charge, 0.0), state.walker_target, state.walker_wait

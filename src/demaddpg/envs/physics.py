@@ -28,6 +28,47 @@ def unit(x: jax.Array) -> jax.Array:
     return jnp.where(n > 0, x / jnp.where(n > 0, n, 1.0), 0.0)
 
 
+def softplus(x: jax.Array) -> jax.Array:
+    """`log(1 + exp(x))`, stable, from one `exp` and one `log`.
+
+    XLA's CPU `log1p` (inside `jax.nn.softplus`) made contacts 4x slower; for small
+    `e = exp(-|x|)` the series `e - e²/2 + e³/3` replaces it (relative error < 1e-5).
+    """
+    e = jnp.exp(-jnp.abs(x))
+    tail = jnp.where(e < 1e-2, e * (1.0 - e * (0.5 - e / 3.0)), jnp.log(1.0 + e))
+    return jnp.maximum(x, 0.0) + tail
+
+
+def pair_contact_forces(
+    pos_a: jax.Array,
+    size_a: jax.Array,
+    pos_b: jax.Array,
+    size_b: jax.Array,
+    collide_b: jax.Array | None = None,
+    *,
+    same: bool = False,
+    contact_force: float = CONTACT_FORCE,
+    margin: float = CONTACT_MARGIN,
+) -> jax.Array:
+    """Force on each entity of set A from every entity of set B: `[..., A, 2]`.
+
+    `pos_a: [..., A, 2]`, `size_a: [..., A]`, `pos_b: [..., B, 2]`, `size_b, collide_b: [..., B]`;
+    `same=True` when A and B are the same set (self-pairs excluded).
+    """
+    dx = pos_a[..., :, None, 0] - pos_b[..., None, :, 0]  # [..., A, B]
+    dy = pos_a[..., :, None, 1] - pos_b[..., None, :, 1]
+    sq = dx * dx + dy * dy
+    apart = sq > 0
+    dist = jnp.sqrt(jnp.where(apart, sq, 1.0))
+    penetration = margin * softplus(-(dist - (size_a[..., :, None] + size_b[..., None, :])) / margin)
+    coef = jnp.where(apart, contact_force * penetration / dist, 0.0)  # coincident: no direction, no force
+    if collide_b is not None:
+        coef = jnp.where(collide_b[..., None, :], coef, 0.0)
+    if same:
+        coef = jnp.where(jnp.eye(pos_a.shape[-2], dtype=bool), 0.0, coef)
+    return jnp.stack([jnp.sum(coef * dx, axis=-1), jnp.sum(coef * dy, axis=-1)], axis=-1)
+
+
 def contact_forces(
     pos: jax.Array,
     size: jax.Array,
@@ -44,16 +85,10 @@ def contact_forces(
     `force_on_a = contact_force * (p_a - p_b) / dist * penetration` (MPE's rule). Coincident
     entities have no defined direction and exert no force on each other (instead of NaN).
     """
-    delta = pos[..., :, None, :] - pos[..., None, :, :]  # [..., E, E, 2]: p_a - p_b
-    dist = safe_norm(delta)  # [..., E, E]
-    dist_min = size[..., :, None] + size[..., None, :]
-    penetration = margin * jax.nn.softplus(-(dist - dist_min) / margin)
-    num = size.shape[-1]
-    pairs = collide[..., :, None] & collide[..., None, :] & ~jnp.eye(num, dtype=bool)
-    direction = jnp.where(dist[..., None] > 0, delta / jnp.where(dist > 0, dist, 1.0)[..., None], 0.0)
-    pair_force = jnp.where(pairs[..., None], contact_force * direction * penetration[..., None], 0.0)
-    force = jnp.sum(pair_force, axis=-2)
-    return jnp.where(movable[..., None], force, 0.0)
+    force = pair_contact_forces(
+        pos, size, pos, size, collide, same=True, contact_force=contact_force, margin=margin
+    )
+    return jnp.where((movable & collide)[..., None], force, 0.0)
 
 
 def integrate(

@@ -62,7 +62,7 @@ class ScenarioParams:
     num_bystanders: int = 10
     """Number of scripted bystanders K."""
     num_visible: int = 5
-    """Bystanders M nearest the VIP in each guard's observation."""
+    """Bystanders M nearest the VIP in each guard's observation (lowered to `num_bystanders` when fewer, unless set)."""
     max_steps: int = 25
     """Episode length; the episode ends by truncation."""
     terminate_on_goal: bool = False
@@ -193,4 +193,7 @@ def scenario_params(scenario: str, **overrides) -> ScenarioParams:
     for key in ("vip_start", "vip_goal"):
         if overrides.get(key) is not None:
             overrides[key] = tuple(float(c) for c in overrides[key])
-    return dataclasses.replace(params, **overrides).validate()
+    params = dataclasses.replace(params, **overrides)
+    if "num_visible" not in overrides and params.num_visible > params.num_bystanders:
+        params = dataclasses.replace(params, num_visible=params.num_bystanders)
+    return params.validate()
