@@ -277,10 +277,14 @@ class Env:
         max_speed = jnp.concatenate([jnp.full(1, p.vip_max_speed), jnp.full(n, jnp.inf), jnp.full(k, p.bystander_max_speed)])
         force = jnp.concatenate([vip_force[None], guard_force, by_force])
         contact = dict(contact_force=p.contact_force, margin=p.contact_margin)
-        force = force + physics.pair_contact_forces(pos, size, pos, size, same=True, **contact)
+        force = force + physics.pair_contact_forces(pos, size, **contact)
         if p.landmarks_collide:
-            landmark_size = jnp.full(state.landmarks.shape[0], p.landmark_size)
-            force = force + physics.pair_contact_forces(pos, size, state.landmarks, landmark_size, state.landmark_mask, **contact)
+            if p.landmarks is not None:  # fixed buildings: constants, shared by every env of a batch
+                buildings, solid = jnp.asarray(p.landmarks, jnp.float32), jnp.ones(len(p.landmarks), bool)
+            else:
+                buildings, solid = state.landmarks, state.landmark_mask
+            building_size = jnp.full(buildings.shape[0], p.landmark_size)
+            force = force + physics.pair_contact_forces(pos, size, buildings, building_size, solid, **contact)
         new_pos, new_vel = physics.integrate(pos, vel, force, damping=p.damping, dt=p.dt, max_speed=max_speed)
 
         bystander_pos = new_pos[1 + n :]
@@ -321,10 +325,15 @@ class Env:
         return observe(p, state), state, reward, done, info
 
 
-def first_argmin(x: jax.Array) -> jax.Array:
-    """`jnp.argmin(x, axis=-1)` from two plain reductions (XLA's CPU argmin is 4x slower)."""
-    index = jnp.arange(x.shape[-1], dtype=jnp.int32)
-    return jnp.min(jnp.where(x == jnp.min(x, axis=-1, keepdims=True), index, x.shape[-1]), axis=-1)
+@physics.env_axis_last
+def nearest_landmark(points: jax.Array, landmarks: jax.Array) -> jax.Array:
+    """`[K]` index of the landmark nearest each point (first on ties); `points: [K, 2]`,
+    `landmarks: [L, 2]` (trailing batch axes allowed). Two plain reductions replace
+    XLA's CPU argmin, which is several times slower."""
+    sq = jnp.sum(jnp.square(points[:, None] - landmarks[None]), axis=2)  # [K, L, ...]
+    index = jnp.arange(landmarks.shape[0], dtype=jnp.int32).reshape((1, -1) + (1,) * (sq.ndim - 2))
+    closest = sq == jnp.min(sq, axis=1, keepdims=True)
+    return jnp.min(jnp.where(closest, index, landmarks.shape[0]), axis=1)
 
 
 def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, key_noise: jax.Array):
@@ -341,7 +350,7 @@ def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, k
         fresh = draw + (draw >= state.walker_target)  # uniform over the other landmarks
         wait = jnp.where(frozen, state.walker_wait + 1, 0)
         waited_out = wait > p.wait_limit
-        nearest = first_argmin(jnp.sum(jnp.square(state.bystander_pos[:, None, :] - landmarks[None]), axis=-1))
+        nearest = nearest_landmark(state.bystander_pos, landmarks)
         target = jnp.where(arrived, fresh, state.walker_target)
         target = jnp.where(waited_out, nearest, target).astype(jnp.int32)
         wait = jnp.where(waited_out, 0, wait).astype(jnp.int32)

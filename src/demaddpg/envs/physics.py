@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 CONTACT_FORCE = 100.0
 CONTACT_MARGIN = 1e-3
@@ -39,34 +40,85 @@ def softplus(x: jax.Array) -> jax.Array:
     return jnp.maximum(x, 0.0) + tail
 
 
+def _pair_terms(delta_x, delta_y, size_sum, contact_force, margin):
+    """Per-pair `contact_force * penetration / dist` (0 for coincident pairs)."""
+    sq = delta_x * delta_x + delta_y * delta_y
+    apart = sq > 0
+    dist = jnp.sqrt(jnp.where(apart, sq, 1.0))
+    penetration = margin * softplus(-(dist - size_sum) / margin)
+    return jnp.where(apart, contact_force * penetration / dist, 0.0)  # coincident: no direction, no force
+
+
+def env_axis_last(fn):
+    """`fn` whose batching rule moves the vmapped env axis to the end of every array.
+
+    XLA's CPU code vectorises the innermost axis; pair axes are short (≈ 15) and the env axis
+    long (1024), so with envs innermost the pairwise kernels run several times faster. `fn`
+    takes and returns arrays and must be written for arbitrary trailing batch axes (index and
+    reduce leading axes only); unbatched arguments get a trailing axis of 1 that broadcasts.
+    """
+    wrapped = jax.custom_batching.custom_vmap(fn)
+
+    @wrapped.def_vmap
+    def rule(axis_size, in_batched, *args):
+        moved = [jnp.moveaxis(a, 0, -1) if batched else a[..., None] for a, batched in zip(args, in_batched)]
+        out = fn(*moved)
+        return jnp.moveaxis(jnp.broadcast_to(out, out.shape[:-1] + (axis_size,)), -1, 0), True
+
+    return wrapped
+
+
+def _same_set_forces(pos, size, contact_force, margin):
+    """`pos: [A, 2, ...]` → force on each of A from all others, `[A, 2, ...]`.
+
+    Each unordered pair once: pairs (i, i + s) are the slices `[:A − s]` and `[s:]`, so the
+    function holds no index constants (a `custom_vmap` inside `lax.switch` may hold none).
+    """
+    num = pos.shape[0]
+    shifts = range(1, num)
+    delta = jnp.concatenate([pos[: num - s] - pos[s:] for s in shifts])  # [P, 2, ...]
+    size_sum = jnp.concatenate([size[: num - s] + size[s:] for s in shifts])
+    pair_force = _pair_terms(delta[:, 0], delta[:, 1], size_sum, contact_force, margin)[:, None] * delta
+    force = jnp.zeros_like(pos)
+    start = 0
+    for s in shifts:
+        f = pair_force[start : start + num - s]  # on i from i + s; the opposite on i + s
+        start += num - s
+        rest = [(0, 0)] * (f.ndim - 1)
+        force = force + jnp.pad(f, [(0, s)] + rest) - jnp.pad(f, [(s, 0)] + rest)
+    return force
+
+
+def _cross_set_forces(pos_a, size_a, pos_b, size_b, collide_b, contact_force, margin):
+    """`pos_a: [A, 2, ...]`, `pos_b: [B, 2, ...]` → force on each of A from all of B, `[A, 2, ...]`."""
+    delta = pos_a[:, None] - pos_b[None]  # [A, B, 2, ...]
+    size_sum = size_a[:, None] + size_b[None]
+    coef = jnp.where(collide_b[None], _pair_terms(delta[:, :, 0], delta[:, :, 1], size_sum, contact_force, margin), 0.0)
+    return jnp.sum(coef[:, :, None] * delta, axis=1)
+
+
 def pair_contact_forces(
     pos_a: jax.Array,
     size_a: jax.Array,
-    pos_b: jax.Array,
-    size_b: jax.Array,
+    pos_b: jax.Array | None = None,
+    size_b: jax.Array | None = None,
     collide_b: jax.Array | None = None,
     *,
-    same: bool = False,
     contact_force: float = CONTACT_FORCE,
     margin: float = CONTACT_MARGIN,
 ) -> jax.Array:
-    """Force on each entity of set A from every entity of set B: `[..., A, 2]`.
+    """Force on each entity of set A from every other entity of A, or of set B when given.
 
-    `pos_a: [..., A, 2]`, `size_a: [..., A]`, `pos_b: [..., B, 2]`, `size_b, collide_b: [..., B]`;
-    `same=True` when A and B are the same set (self-pairs excluded).
+    `pos_a: [A, 2]`, `size_a: [A]`, `pos_b: [B, 2]`, `size_b, collide_b: [B]` → `[A, 2]`
+    (every entity collides; `collide_b` masks B). `vmap` it for batches: its batching rule
+    puts the env axis innermost.
     """
-    dx = pos_a[..., :, None, 0] - pos_b[..., None, :, 0]  # [..., A, B]
-    dy = pos_a[..., :, None, 1] - pos_b[..., None, :, 1]
-    sq = dx * dx + dy * dy
-    apart = sq > 0
-    dist = jnp.sqrt(jnp.where(apart, sq, 1.0))
-    penetration = margin * softplus(-(dist - (size_a[..., :, None] + size_b[..., None, :])) / margin)
-    coef = jnp.where(apart, contact_force * penetration / dist, 0.0)  # coincident: no direction, no force
-    if collide_b is not None:
-        coef = jnp.where(collide_b[..., None, :], coef, 0.0)
-    if same:
-        coef = jnp.where(jnp.eye(pos_a.shape[-2], dtype=bool), 0.0, coef)
-    return jnp.stack([jnp.sum(coef * dx, axis=-1), jnp.sum(coef * dy, axis=-1)], axis=-1)
+    if pos_b is None:
+        fn = env_axis_last(lambda p, s: _same_set_forces(p, s, contact_force, margin))
+        return fn(pos_a, size_a)
+    collide_b = jnp.ones(pos_b.shape[0], bool) if collide_b is None else collide_b
+    fn = env_axis_last(lambda pa, sa, pb, sb, cb: _cross_set_forces(pa, sa, pb, sb, cb, contact_force, margin))
+    return fn(pos_a, size_a, pos_b, size_b, collide_b)
 
 
 def contact_forces(
@@ -85,9 +137,10 @@ def contact_forces(
     `force_on_a = contact_force * (p_a - p_b) / dist * penetration` (MPE's rule). Coincident
     entities have no defined direction and exert no force on each other (instead of NaN).
     """
-    force = pair_contact_forces(
-        pos, size, pos, size, collide, same=True, contact_force=contact_force, margin=margin
-    )
+    delta = pos[..., :, None, :] - pos[..., None, :, :]  # [..., E, E, 2]: p_a - p_b
+    coef = _pair_terms(delta[..., 0], delta[..., 1], size[..., :, None] + size[..., None, :], contact_force, margin)
+    pairs = collide[..., :, None] & collide[..., None, :] & ~jnp.eye(size.shape[-1], dtype=bool)
+    force = jnp.sum(jnp.where(pairs, coef, 0.0)[..., None] * delta, axis=-2)
     return jnp.where((movable & collide)[..., None], force, 0.0)
 
 
