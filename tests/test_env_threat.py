@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from demaddpg.envs import entangled_reward, local_reward, make, threat
 
@@ -121,3 +123,26 @@ def test_entangled_reward_uses_the_scenario_alpha_and_global_is_minus_threat(sce
 
 def test_alpha_override():
     assert make("street", alpha=0.5).alpha == 0.5
+
+
+_coords = st.floats(-0.5, 0.5, allow_nan=False, width=32)
+
+
+def _points(n):
+    return st.lists(st.tuples(_coords, _coords), min_size=n, max_size=n)
+
+
+_threat = jax.jit(threat.residual_threat, static_argnames=("rule",))
+
+
+@settings(max_examples=60, deadline=None)
+@given(guards=_points(3), extra=_points(1), bystanders=_points(6), rule=st.sampled_from(["center", "body"]))
+def test_threat_invariants(guards, extra, bystanders, rule):
+    """0 <= T <= T0 <= 1, and one more guard never raises the residual threat."""
+    vip = jnp.zeros(2)
+    g, b = jnp.asarray(guards), jnp.asarray(bystanders)
+    t = float(_threat(vip, g, b, rule=rule))
+    t0 = float(threat.unprotected_threat(vip, b))
+    more = float(_threat(vip, jnp.concatenate([g, jnp.asarray(extra)]), b, rule=rule))
+    assert 0.0 <= t <= t0 + 1e-6 <= 1.0 + 1e-6
+    assert more <= t + 1e-6

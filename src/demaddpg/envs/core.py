@@ -129,7 +129,9 @@ class Env:
     def obs_dim(self) -> int:
         return self.scenarios[0].obs_dim
 
-    action_dim: int = 2
+    @property
+    def action_dim(self) -> int:
+        return 2
 
     @property
     def max_steps(self) -> int:
