@@ -1,0 +1,157 @@
+"""Throughput of the learners: update phases/s per variant, and prioritised-replay back ends.
+
+`demaddpg bench updates`: one training phase (SPEC §2 schedule, E = 1) on a filled buffer at
+the given batch size, timed after compilation. `demaddpg bench replay`: PER sample + priority
+update inside `lax.scan`, Flashbax's prioritised flat buffer against `demaddpg.algos.sumtree`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from demaddpg.algos.buffer import Transition, buffer_add, buffer_init
+from demaddpg.algos.common import init_learner
+from demaddpg.algos.sumtree import sumtree_init, sumtree_sample, sumtree_set
+from demaddpg.algos.update import algo_spec, update_phase
+from demaddpg.config import TrainConfig, make_env, resolve
+
+VARIANTS = ("ddpg", "maddpg", "matd3", "de_maddpg", "de_maddpg+td3", "de_maddpg+per", "de_maddpg+td3+per")
+
+
+@dataclass(frozen=True)
+class UpdatesBench:
+    """Update phases per second of every variant (after compilation)."""
+
+    batch_size: int = 2048
+    """Minibatch size."""
+    phases: int = 10
+    """Timed phases per variant."""
+    variants: str = ",".join(VARIANTS)
+    """Comma-separated variants (algo[+td3][+per][+uvfa])."""
+    scenario: str = "shopping_mall"
+    """Scenario giving the observation and agent sizes."""
+    capacity: int = 100_000
+    """Filled buffer slots sampled from."""
+
+
+@dataclass(frozen=True)
+class ReplayBench:
+    """Prioritised sample + priority update: Flashbax vs the project's sum-tree."""
+
+    batch_size: int = 2048
+    """Minibatch size."""
+    log2_capacity: int = 20
+    """Buffer holds 2**log2_capacity filled slots."""
+    iterations: int = 20
+    """Sample + update rounds inside one lax.scan."""
+
+
+def parse_variant(text: str) -> TrainConfig:
+    algo, *flags = text.split("+")
+    unknown = set(flags) - {"td3", "per", "uvfa"}
+    if unknown:
+        raise ValueError(f"unknown flag(s) {sorted(unknown)} in variant {text!r}; valid flags: td3, per, uvfa")
+    return TrainConfig(algo=algo, **{f: True for f in flags})
+
+
+def random_transitions(key, size: int, n: int, o: int, a: int, g: int) -> Transition:
+    k = jax.random.split(key, 5)
+    return Transition(
+        obs=jax.random.normal(k[0], (size, n, o)), actions=jax.random.uniform(k[1], (size, n, a), minval=-1, maxval=1),
+        reward_global=-jax.random.uniform(k[2], (size,)), reward_local=-jnp.round(jax.random.uniform(k[3], (size, n))),
+        reward_total=-jax.random.uniform(k[2], (size, n)), next_obs=jax.random.normal(k[4], (size, n, o)),
+        terminated=jnp.zeros((size,)), goal=jnp.zeros((size, g)).at[:, 1].set(1.0),
+    )
+
+
+def bench_updates(args: UpdatesBench) -> list[dict]:
+    rows = []
+    for variant in args.variants.split(","):
+        config = resolve(dataclasses.replace(parse_variant(variant), scenario=args.scenario, batch_size=args.batch_size,
+                                             episodes=400 * (args.capacity // (25 * 400) + 1), eval_every=400,
+                                             learning_starts=args.batch_size))
+        env = make_env(config)
+        spec = algo_spec(config, env)
+        data = random_transitions(jax.random.key(0), args.capacity, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
+        buffer = buffer_add(buffer_init(jax.tree.map(lambda x: x[0], data), args.capacity, spec.per), data)
+        learner = jax.jit(init_learner, static_argnums=0)(spec, jax.random.key(1))
+        phase = jax.jit(lambda l, b, k: update_phase(spec, l, b, k, jnp.float32(0.4), 1), donate_argnums=(0, 1))
+        start = time.perf_counter()
+        learner, buffer, _ = jax.block_until_ready(phase(learner, buffer, jax.random.key(2)))
+        compile_s = time.perf_counter() - start
+        start = time.perf_counter()
+        for i in range(args.phases):
+            learner, buffer, _ = phase(learner, buffer, jax.random.key(3 + i))
+        jax.block_until_ready(learner)
+        seconds = (time.perf_counter() - start) / args.phases
+        rows.append({"variant": variant, "phases_per_s": 1.0 / seconds, "ms_per_phase": 1e3 * seconds,
+                     "critic_steps": spec.critic_steps, "actor_steps": spec.actor_steps, "compile_s": compile_s})
+    return rows
+
+
+def _time_scan(fn, state, iterations: int) -> float:
+    run = jax.jit(lambda s, k: jax.lax.scan(fn, s, jax.random.split(k, iterations))[0])
+    jax.block_until_ready(run(state, jax.random.key(0)))
+    start = time.perf_counter()
+    jax.block_until_ready(run(state, jax.random.key(1)))
+    return (time.perf_counter() - start) / iterations
+
+
+def bench_replay(args: ReplayBench) -> list[dict]:
+    import flashbax as fbx
+
+    capacity, size = 1 << args.log2_capacity, args.batch_size
+    item = {"x": jnp.zeros((), jnp.float32)}
+    rows = []
+
+    lanes = capacity // 4  # Flashbax needs max_length // add_batch_size > 2: fill in 4 adds
+
+    def fill(buffer):
+        state = buffer.init(item)
+        for part in range(4):
+            state = buffer.add(state, {"x": jnp.arange(part * lanes, (part + 1) * lanes, dtype=jnp.float32)})
+        return state
+
+    uniform = fbx.make_flat_buffer(max_length=capacity, min_length=size, sample_batch_size=size, add_batch_size=lanes)
+    state = fill(uniform)
+
+    def uniform_step(state, key):
+        return state, uniform.sample(state, key).experience
+
+    rows.append({"backend": "flashbax flat (uniform)", "ms": 1e3 * _time_scan(uniform_step, state, args.iterations)})
+
+    prioritised = fbx.make_prioritised_flat_buffer(max_length=capacity, min_length=size, sample_batch_size=size,
+                                                   add_batch_size=lanes, priority_exponent=0.6)
+    state = fill(prioritised)
+
+    def flashbax_step(state, key):
+        sample = prioritised.sample(state, key)
+        new = jnp.abs(sample.experience.first["x"]) * 1e-6 + 1e-6
+        return prioritised.set_priorities(state, sample.indices, new), None
+
+    rows.append({"backend": "flashbax prioritised flat", "ms": 1e3 * _time_scan(flashbax_step, state, args.iterations)})
+
+    tree = sumtree_set(sumtree_init(capacity), jnp.arange(capacity), jnp.ones((capacity,)))
+
+    def own_step(tree, key):
+        slots = sumtree_sample(tree, key, size)
+        return sumtree_set(tree, slots, (slots.astype(jnp.float32) * 1e-6 + 1e-6) ** 0.6), None
+
+    rows.append({"backend": "demaddpg sum-tree", "ms": 1e3 * _time_scan(own_step, tree, args.iterations)})
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    keys = list(rows[0])
+    fmt = lambda v: f"{v:.3f}" if isinstance(v, float) else str(v)
+    widths = [max(len(k), *(len(fmt(r[k])) for r in rows)) for k in keys]
+    print("  ".join(k.ljust(w) for k, w in zip(keys, widths)))
+    for r in rows:
+        print("  ".join(fmt(r[k]).ljust(w) for k, w in zip(keys, widths)))
+    np.set_printoptions()

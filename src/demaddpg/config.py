@@ -1,0 +1,212 @@
+"""Typed configuration of a training run (SPEC §2 defaults) and its named presets.
+
+Every field of `TrainConfig` is a command-line option of `demaddpg train` (tyro reads the
+docstrings for the help text). `resolve(config)` fills the fields whose default depends on the
+scenario and validates everything before any compilation happens.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal
+
+from demaddpg.envs import SCENARIOS
+
+ALGOS = ("ddpg", "maddpg", "matd3", "de_maddpg")
+"""The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
+
+PIE_EPISODES = 10_000
+"""Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: an algorithm on a scenario (or a mix of scenarios), seeds vmapped."""
+
+    algo: Literal["ddpg", "maddpg", "matd3", "de_maddpg"] = "de_maddpg"
+    """Algorithm: ddpg (independent), maddpg (centralised critics), matd3 (maddpg + twin critics, smoothing, delayed actor), de_maddpg (global + local critics)."""
+    td3: bool = False
+    """TD3 variant: twin critics with the minimum target, target-policy smoothing (for de_maddpg: of the global critic)."""
+    per: bool = False
+    """Prioritised experience replay for the global critic (for single-critic baselines: for their critics)."""
+    uvfa: bool = False
+    """Every critic also reads the one-hot scenario goal vector (MAUPG = maddpg+uvfa, DE-MAUPG = de_maddpg+uvfa)."""
+    scenario: str = "shopping_mall"
+    """Scenario trained on (random_landmarks, shopping_mall, street, pie_in_the_face)."""
+    scenarios: str = ""
+    """Comma-separated scenarios for multi-scenario training (one drawn per episode); overrides --scenario when set."""
+    preset: str = "default"
+    """Named preset the other options start from (default, paper, smoke); options given on the command line override it."""
+    seed: int = 0
+    """Run seed: every random draw of the run derives from it."""
+    seeds: int = 1
+    """Number of independent seeds trained at once (vmapped in one process)."""
+    episodes: int | None = None
+    """Training episodes per seed; default 20000 (10000 for pie_in_the_face)."""
+    num_envs: int = 8
+    """Parallel environments E per seed; update counts per phase scale with E."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per seed (allocated as min(buffer_size, total transitions))."""
+    batch_size: int = 2048
+    """Minibatch size of every update."""
+    gamma: float = 0.95
+    """Discount factor."""
+    tau: float = 0.01
+    """Polyak rate of the target networks: target <- tau * online + (1 - tau) * target."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actors."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of every critic."""
+    grad_clip: float = 0.5
+    """Gradient-norm clip, per network (each agent's actor and each critic separately)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of every actor and critic (ReLU)."""
+    exploration_noise: float = 0.1
+    """Standard deviation of the Gaussian exploration noise added to actions (then clipped to [-1, 1])."""
+    target_noise: float = 0.2
+    """TD3 target-policy smoothing: standard deviation of the noise on target actions."""
+    target_noise_clip: float = 0.5
+    """TD3 target-policy smoothing: the noise is clipped to [-clip, clip]."""
+    train_every: int = 25
+    """Environment steps (of every parallel env) between two training phases."""
+    global_updates: int = 4
+    """de_maddpg: global-critic steps per training phase (times E)."""
+    local_updates: int = 2
+    """de_maddpg: local-critic + actor steps per training phase (times E); must divide global_updates."""
+    baseline_updates: int = 2
+    """Single-critic baselines: actor steps per training phase (times E); critic steps are this times the policy delay."""
+    policy_delay: int = 2
+    """Critic steps per actor step of matd3 and of baselines with --td3 (TD3's delayed policy update)."""
+    per_alpha: float = 0.6
+    """PER: priority exponent alpha (P(j) ∝ p_j^alpha)."""
+    per_beta_start: float = 0.4
+    """PER: initial importance-sampling exponent beta."""
+    per_beta_episodes: int = 10_000
+    """PER: episodes over which beta is annealed linearly to 1."""
+    per_eps: float = 1e-6
+    """PER: added to |TD error| so no transition has zero priority."""
+    learning_starts: int | None = None
+    """Transitions (per seed) collected with uniform random actions before learning; default batch_size * max_steps."""
+    eval_every: int = 400
+    """Episodes between two periodic deterministic evaluations (one jitted chunk of training each)."""
+    eval_episodes: int = 100
+    """Episodes per seed of each periodic evaluation."""
+    final_eval_episodes: int = 1000
+    """Episodes per seed of the final evaluation written to final_eval.json."""
+    num_guards: int | None = None
+    """Environment override: number of bodyguards N (scenario default when unset)."""
+    num_bystanders: int | None = None
+    """Environment override: number of bystanders (scenario default when unset)."""
+    occlusion: Literal["center", "body"] | None = None
+    """Environment override: line-of-sight rule (scenario default when unset)."""
+    alpha: float | None = None
+    """Environment override: weight of the global reward in the entangled reward of the baselines."""
+    env_overrides: dict[str, str] = field(default_factory=dict)
+    """Any other environment field, as NAME VALUE pairs (values parsed as Python literals)."""
+    run_root: str = "runs"
+    """Directory under which the run directory is created."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    @property
+    def scenario_list(self) -> tuple[str, ...]:
+        """The scenarios trained on: `scenarios` split on commas, else `(scenario,)`."""
+        if self.scenarios:
+            return tuple(s.strip() for s in self.scenarios.split(",") if s.strip())
+        return (self.scenario,)
+
+    @property
+    def algo_label(self) -> str:
+        """Name with flags, as in the paper's tables: e.g. `de_maddpg+td3+per`."""
+        return "+".join([self.algo] + [f for f in ("uvfa", "td3", "per") if getattr(self, f)])
+
+    @property
+    def scenario_label(self) -> str:
+        return "+".join(self.scenario_list)
+
+    def env_kwargs(self) -> dict:
+        """Keyword overrides for `demaddpg.envs.make`."""
+        kwargs = {k: _literal(v) for k, v in self.env_overrides.items()}
+        for name in ("num_guards", "num_bystanders", "occlusion", "alpha"):
+            value = getattr(self, name)
+            if value is not None:
+                kwargs[name] = value
+        return kwargs
+
+
+def _literal(text: str):
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+PRESETS: dict[str, TrainConfig] = {
+    "default": TrainConfig(),
+    "paper": TrainConfig(preset="paper", seeds=8, final_eval_episodes=1000),
+    "smoke": TrainConfig(
+        preset="smoke", episodes=64, num_envs=4, batch_size=64, hidden=(32, 32), eval_every=32,
+        eval_episodes=8, final_eval_episodes=16, learning_starts=256,
+    ),
+}
+"""Named presets: `paper` is SPEC §2's protocol (8 seeds); `smoke` a seconds-long check."""
+
+
+def make_env(config: TrainConfig, scenario: str | None = None):
+    """The environment of `config` (or of another `scenario` with the same overrides)."""
+    from demaddpg.envs import make, make_multi
+
+    kwargs = config.env_kwargs()
+    if scenario is not None:
+        return make(scenario, **kwargs)
+    names = config.scenario_list
+    return make(names[0], **kwargs) if len(names) == 1 else make_multi(list(names), **kwargs)
+
+
+def resolve(config: TrainConfig) -> TrainConfig:
+    """Fill scenario-dependent defaults and check every option (raises ValueError, before compiling)."""
+    if config.algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {config.algo!r}; valid algorithms: {', '.join(ALGOS)}")
+    for name in config.scenario_list:
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
+    if not config.scenario_list:
+        raise ValueError(f"no scenario given; valid scenarios: {', '.join(SCENARIOS)}")
+    if config.preset not in PRESETS:
+        raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
+    env = make_env(config)  # validates the environment overrides
+    episodes = config.episodes
+    if episodes is None:
+        episodes = PIE_EPISODES if config.scenario_list == ("pie_in_the_face",) else 20_000
+    learning_starts = config.learning_starts
+    if learning_starts is None:
+        learning_starts = config.batch_size * env.max_steps
+    config = dataclasses.replace(config, episodes=episodes, learning_starts=learning_starts)
+
+    def need(ok: bool, msg: str):
+        if not ok:
+            raise ValueError(msg)
+
+    for name in ("seeds", "num_envs", "batch_size", "train_every", "global_updates", "local_updates",
+                 "baseline_updates", "policy_delay", "eval_every", "eval_episodes", "final_eval_episodes"):
+        need(getattr(config, name) >= 1, f"{name} must be >= 1, got {getattr(config, name)}")
+    need(config.global_updates % config.local_updates == 0,
+         f"local_updates ({config.local_updates}) must divide global_updates ({config.global_updates})")
+    need(0.0 < config.tau <= 1.0, f"tau must be in (0, 1], got {config.tau}")
+    need(0.0 <= config.gamma <= 1.0, f"gamma must be in [0, 1], got {config.gamma}")
+    need(len(config.hidden) >= 1 and min(config.hidden) >= 1, f"hidden must be positive widths, got {config.hidden}")
+    segment = config.num_envs * config.train_every
+    need(config.eval_every * env.max_steps % segment == 0,
+         f"eval_every * max_steps ({config.eval_every} * {env.max_steps}) must be a multiple of "
+         f"num_envs * train_every ({config.num_envs} * {config.train_every}) so every chunk holds whole training phases")
+    need(config.episodes % config.eval_every == 0,
+         f"episodes ({config.episodes}) must be a multiple of eval_every ({config.eval_every})")
+    total = config.episodes * env.max_steps
+    need(min(config.buffer_size, total) >= config.batch_size,
+         f"replay capacity min(buffer_size, episodes * max_steps) = {min(config.buffer_size, total)} "
+         f"is smaller than batch_size {config.batch_size}")
+    need(config.learning_starts >= config.batch_size,
+         f"learning_starts ({config.learning_starts}) must be >= batch_size ({config.batch_size})")
+    return config

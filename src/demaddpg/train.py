@@ -1,0 +1,351 @@
+"""The jitted training loop: E parallel envs per seed, seeds vmapped, chunks of `lax.scan`.
+
+`make_train(config)(key)` runs a whole experiment. Inside one jitted chunk (`eval_every`
+episodes) every seed repeatedly collects `train_every` steps of its E envs (`step_autoreset`),
+appends them to its replay buffer and, once `learning_starts` transitions are stored, runs one
+training phase (`update_phase`); the chunk ends with a deterministic evaluation on held-out
+keys. Host code only logs, checkpoints and updates the progress bar between chunks.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization, struct
+
+from demaddpg.algos.buffer import ReplayBuffer, Transition, buffer_add, buffer_init
+from demaddpg.algos.common import AlgoSpec, Learner, init_learner, policy_actions
+from demaddpg.algos.update import algo_spec, update_phase
+from demaddpg.config import TrainConfig, make_env, resolve
+
+TRAIN_STREAM, EVAL_STREAM, FINAL_EVAL_STREAM, INIT_STREAM = 0, 1, 2, 3
+"""Independent key streams folded out of each seed's key: evaluation keys are never used in training."""
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything one seed carries between training phases."""
+
+    learner: Learner
+    buffer: ReplayBuffer
+    env_state: object
+    """Env states of the E parallel envs (leading axis [E])."""
+    obs: jax.Array
+    """[E, N, O] current observations."""
+    key: jax.Array
+    eval_key: jax.Array
+    return_global: jax.Array
+    """[E] running global return of the current episodes."""
+    return_local: jax.Array
+    """[E] running local return (Σ_i r_l,i) of the current episodes."""
+
+
+@dataclass
+class TrainResult:
+    state: RunnerState
+    """Final state of every seed (leading axis [S])."""
+    history: list[dict]
+    """One dict of numpy arrays ([S] each) per evaluation point."""
+    final_eval: dict
+    """Per-seed final evaluation: global_return, local_return, residual_threat ([S] each)."""
+
+
+def evaluate_policy(spec: AlgoSpec, env, actors, key: jax.Array, episodes: int) -> dict:
+    """Deterministic policy (no exploration noise) on `episodes` parallel episodes of one seed.
+
+    Returns means over episodes of the global return Σ_t r_g, the local return Σ_t Σ_i r_l,i and
+    the per-step residual threat (steps after a termination are not counted).
+    """
+    k_reset, k_steps = jax.random.split(key)
+    obs, state = jax.vmap(env.reset)(jax.random.split(k_reset, episodes))
+
+    def step(carry, k):
+        obs, state, alive = carry
+        actions = policy_actions(spec, actors, obs)
+        obs, state, reward, done, info = jax.vmap(env.step)(jax.random.split(k, episodes), state, actions)
+        out = (alive * reward.global_, alive * reward.local.sum(-1), alive * info["residual_threat"], alive)
+        alive = alive * (1.0 - done.terminated.astype(jnp.float32))
+        return (obs, state, alive), out
+
+    alive = jnp.ones((episodes,), jnp.float32)
+    _, (r_g, r_l, threat, counted) = jax.lax.scan(step, (obs, state, alive), jax.random.split(k_steps, env.max_steps))
+    return {
+        "global_return": r_g.sum(0).mean(),
+        "local_return": r_l.sum(0).mean(),
+        "residual_threat": (threat.sum(0) / counted.sum(0)).mean(),
+    }
+
+
+class Trainer:
+    """The pure pieces of a run (init, chunk, evaluation), jitted and vmapped over seeds."""
+
+    def __init__(self, config: TrainConfig):
+        self.config = config = resolve(config)
+        self.env = env = make_env(config)
+        self.spec = algo_spec(config, env)
+        self.segment_transitions = config.num_envs * config.train_every
+        self.segments_per_chunk = config.eval_every * env.max_steps // self.segment_transitions
+        self.num_chunks = config.episodes // config.eval_every
+        self.capacity = min(config.buffer_size, config.episodes * env.max_steps)
+        self.run_chunk = jax.jit(self._chunk, donate_argnums=(0,))
+        self.init = jax.jit(jax.vmap(self._init_seed))
+        self._evaluators: dict[int, Callable] = {}
+
+    def _init_seed(self, key: jax.Array) -> RunnerState:
+        config, env, spec = self.config, self.env, self.spec
+        k_init, k_reset = jax.random.split(jax.random.fold_in(key, INIT_STREAM))
+        obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, config.num_envs))
+        n, o, a = env.num_agents, env.obs_dim, env.action_dim
+        example = Transition(
+            obs=jnp.zeros((n, o)), actions=jnp.zeros((n, a)), reward_global=jnp.zeros(()),
+            reward_local=jnp.zeros((n,)), reward_total=jnp.zeros((n,)), next_obs=jnp.zeros((n, o)),
+            terminated=jnp.zeros(()), goal=jnp.zeros((env.goal_dim,)),
+        )
+        return RunnerState(
+            learner=init_learner(spec, k_init),
+            buffer=buffer_init(example, self.capacity, spec.per),
+            env_state=env_state,
+            obs=obs,
+            key=jax.random.fold_in(key, TRAIN_STREAM),
+            eval_key=jax.random.fold_in(key, EVAL_STREAM),
+            return_global=jnp.zeros((config.num_envs,)),
+            return_local=jnp.zeros((config.num_envs,)),
+        )
+
+    def _rollout(self, state: RunnerState, warm: jax.Array):
+        """`train_every` steps of the E envs with exploration (uniform random while `warm`)."""
+        config, env, spec = self.config, self.env, self.spec
+        e = config.num_envs
+
+        def step(state: RunnerState, _):
+            key, k_random, k_noise, k_env = jax.random.split(state.key, 4)
+            policy = policy_actions(spec, state.learner.actors, state.obs)
+            explore = jnp.clip(policy + config.exploration_noise * jax.random.normal(k_noise, policy.shape), -1.0, 1.0)
+            random = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
+            actions = jnp.where(warm, random, explore)
+            goal = jax.vmap(env.goal)(state.env_state)
+            obs, env_state, reward, done, info = jax.vmap(env.step_autoreset)(
+                jax.random.split(k_env, e), state.env_state, actions)
+            transition = Transition(
+                obs=state.obs, actions=actions, reward_global=reward.global_, reward_local=reward.local,
+                reward_total=reward.total, next_obs=info["final_obs"],
+                terminated=done.terminated.astype(jnp.float32), goal=goal,
+            )
+            ret_g = state.return_global + reward.global_
+            ret_l = state.return_local + reward.local.sum(-1)
+            ended = done.terminated | done.truncated
+            state = state.replace(
+                key=key, obs=obs, env_state=env_state,
+                return_global=jnp.where(ended, 0.0, ret_g), return_local=jnp.where(ended, 0.0, ret_l))
+            return state, (transition, ended, ret_g, ret_l)
+
+        state, (transitions, ended, ret_g, ret_l) = jax.lax.scan(step, state, None, length=config.train_every)
+        flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
+        state = state.replace(buffer=buffer_add(state.buffer, flat))
+        return state, {"episodes": ended.sum(), "global_sum": (ret_g * ended).sum(), "local_sum": (ret_l * ended).sum()}
+
+    def _train_phase(self, state: RunnerState, beta: jax.Array):
+        key, k_update = jax.random.split(state.key)
+        learner, buffer, losses = update_phase(self.spec, state.learner, state.buffer, k_update, beta, self.config.num_envs)
+        return state.replace(learner=learner, buffer=buffer, key=key), losses
+
+    def _evaluate_seeds(self, actors, keys: jax.Array, episodes: int) -> dict:
+        """`evaluate_policy` of every seed. actors: [S, N, ...], keys: [S]."""
+        return jax.vmap(lambda a, k: evaluate_policy(self.spec, self.env, a, k, episodes))(actors, keys)
+
+    def evaluate(self, actors, keys: jax.Array, episodes: int) -> dict:
+        """Jitted `_evaluate_seeds` (compiled once per episode count)."""
+        if episodes not in self._evaluators:
+            self._evaluators[episodes] = jax.jit(lambda a, k: self._evaluate_seeds(a, k, episodes))
+        return self._evaluators[episodes](actors, keys)
+
+    def _chunk(self, states: RunnerState, segment: jax.Array, chunk: jax.Array):
+        """`segments_per_chunk` (rollout, training phase) pairs for every seed, then an evaluation."""
+        config = self.config
+        train_phases = jax.vmap(self._train_phase, in_axes=(0, None))
+
+        def body(carry, _):
+            states, segment = carry
+            warm = segment * self.segment_transitions < config.learning_starts
+            states, rollout = jax.vmap(self._rollout, in_axes=(0, None))(states, warm)
+            stored = (segment + 1) * self.segment_transitions
+            episodes = stored / self.env.max_steps
+            beta = config.per_beta_start + (1.0 - config.per_beta_start) * jnp.minimum(1.0, episodes / config.per_beta_episodes)
+            # One schedule for all seeds: `ready` is unbatched, so the cond stays a real branch under vmap.
+            loss_shapes = jax.eval_shape(train_phases, states, beta)[1]
+            skip = lambda s, b: (s, jax.tree.map(lambda x: jnp.full(x.shape, jnp.nan, x.dtype), loss_shapes))
+            states, losses = jax.lax.cond(stored >= config.learning_starts, train_phases, skip, states, beta)
+            return (states, segment + 1), (rollout, losses)
+
+        (states, segment), (rollout, losses) = jax.lax.scan(body, (states, segment), None, length=self.segments_per_chunk)
+        eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, chunk))(states.eval_key)
+        evaluation = self._evaluate_seeds(states.learner.actors, eval_keys, config.eval_episodes)
+        count = rollout["episodes"].sum(0)
+        metrics = {
+            **evaluation,
+            "train_global_return": rollout["global_sum"].sum(0) / jnp.maximum(count, 1),
+            "train_local_return": rollout["local_sum"].sum(0) / jnp.maximum(count, 1),
+            **{k: jnp.nanmean(v, axis=0) for k, v in losses.items()},
+        }
+        return states, segment, metrics
+
+    def seed_keys(self, key: jax.Array) -> jax.Array:
+        return jax.random.split(key, self.config.seeds)
+
+    def train(self, key: jax.Array, on_chunk: Callable[[int, dict, RunnerState], None] | None = None) -> TrainResult:
+        states = self.init(self.seed_keys(key))
+        segment = jnp.zeros((), jnp.int32)
+        history = []
+        for chunk in range(self.num_chunks):
+            states, segment, metrics = self.run_chunk(states, segment, jnp.int32(chunk))
+            metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
+            episode = (chunk + 1) * self.config.eval_every
+            metrics["episode"] = np.full((self.config.seeds,), episode)
+            metrics["env_steps"] = np.full((self.config.seeds,), episode * self.env.max_steps)
+            history.append(metrics)
+            if on_chunk is not None:
+                on_chunk(chunk, metrics, states)
+        final_keys = jax.vmap(lambda k: jax.random.fold_in(k, FINAL_EVAL_STREAM))(self.seed_keys(key))
+        final = self.evaluate(states.learner.actors, final_keys, self.config.final_eval_episodes)
+        final = {k: np.asarray(v) for k, v in jax.device_get(final).items()}
+        return TrainResult(state=states, history=history, final_eval=final)
+
+
+def make_train(config: TrainConfig, on_chunk: Callable | None = None) -> Callable[[jax.Array], TrainResult]:
+    """`train(key) -> TrainResult` for a config (validated here, before anything compiles)."""
+    trainer = Trainer(config)
+
+    def train(key: jax.Array) -> TrainResult:
+        return trainer.train(key, on_chunk)
+
+    train.trainer = trainer
+    return train
+
+
+# ---------------------------------------------------------------------------------------------
+# Run directory (SPEC §3)
+
+METRIC_COLUMNS = (
+    "seed", "episode", "env_steps", "wall_time", "global_return", "local_return", "residual_threat",
+    "train_global_return", "train_local_return", "critic_loss", "actor_loss",
+)
+
+
+def atomic_write(path: str, data: bytes | str) -> None:
+    """Write `data` to `path` via a temporary file and `os.replace` (never a half-written file)."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+def config_to_json(config: TrainConfig) -> str:
+    return json.dumps(dataclasses.asdict(config), indent=2)
+
+
+def config_from_json(text: str) -> TrainConfig:
+    raw = json.loads(text)
+    raw["hidden"] = tuple(raw["hidden"])
+    return TrainConfig(**raw)
+
+
+def run_directory(config: TrainConfig) -> str:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = os.path.join(config.run_root, f"{config.scenario_label}__{config.algo_label}__{stamp}")
+    suffix, unique = 1, path
+    while os.path.exists(unique):
+        suffix += 1
+        unique = f"{path}-{suffix}"
+    os.makedirs(unique)
+    return unique
+
+
+def save_params(path: str, learner: Learner) -> None:
+    atomic_write(path, serialization.to_bytes(jax.device_get(learner)))
+
+
+def load_learner(path: str, config: TrainConfig) -> Learner:
+    """Learner of every seed ([S] leading axis) saved by a run of `config`."""
+    config = resolve(config)
+    env = make_env(config)
+    spec = algo_spec(config, env)
+    template = jax.eval_shape(jax.vmap(lambda k: init_learner(spec, k)), jax.random.split(jax.random.key(0), config.seeds))
+    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
+    with open(path, "rb") as f:
+        return serialization.from_bytes(template, f.read())
+
+
+def summary_stats(values) -> dict:
+    """Mean and 95% Student-t confidence half-width over seeds."""
+    from scipy import stats
+
+    values = np.asarray(values, dtype=np.float64)
+    mean = float(values.mean())
+    if values.size < 2:
+        return {"mean": mean, "ci95": float("nan"), "per_seed": values.tolist()}
+    half = float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size))
+    return {"mean": mean, "ci95": half, "per_seed": values.tolist()}
+
+
+def train_run(config: TrainConfig) -> str:
+    """Train `config`, writing the SPEC §3 run directory; returns its path."""
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    trainer = Trainer(config)
+    config = trainer.config
+    run_dir = run_directory(config)
+    atomic_write(os.path.join(run_dir, "config.json"), config_to_json(config))
+    writer = SummaryWriter(os.path.join(run_dir, "tensorboard"))
+    rows: list[dict] = []
+    start = time.time()
+    bar = tqdm(total=config.episodes, unit="ep", disable=not config.progress, desc=config.algo_label)
+
+    def on_chunk(chunk: int, metrics: dict, states: RunnerState) -> None:
+        wall = time.time() - start
+        episode = int(metrics["episode"][0])
+        for s in range(config.seeds):
+            rows.append({"seed": s, "wall_time": round(wall, 3),
+                         **{c: float(metrics[c][s]) if c in metrics else float("nan") for c in METRIC_COLUMNS
+                            if c not in ("seed", "wall_time")}})
+        buf = io.StringIO()
+        out = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS)
+        out.writeheader()
+        for row in rows:
+            row = {**row, "episode": int(row["episode"]), "env_steps": int(row["env_steps"])}
+            out.writerow(row)
+        atomic_write(os.path.join(run_dir, "metrics.csv"), buf.getvalue())
+        for name in ("global_return", "local_return", "residual_threat", "train_global_return",
+                     "train_local_return", "critic_loss", "actor_loss"):
+            if name in metrics:
+                writer.add_scalar(f"mean/{name}", float(np.nanmean(metrics[name])), episode)
+                for s in range(config.seeds):
+                    writer.add_scalar(f"seed_{s}/{name}", float(metrics[name][s]), episode)
+        writer.flush()
+        save_params(os.path.join(run_dir, "checkpoint.msgpack"), states.learner)
+        steps = episode * trainer.env.max_steps * config.seeds
+        bar.update(config.eval_every)
+        bar.set_postfix({"steps/s": f"{steps / max(wall, 1e-9):.0f}",
+                         "G": f"{np.mean(metrics['train_global_return']):.2f}",
+                         "L": f"{np.mean(metrics['train_local_return']):.2f}",
+                         "evalG": f"{np.mean(metrics['global_return']):.2f}"})
+
+    result = trainer.train(jax.random.key(config.seed), on_chunk)
+    bar.close()
+    writer.close()
+    save_params(os.path.join(run_dir, "params.msgpack"), result.state.learner)
+    final = {"scenario": config.scenario_label, "algo": config.algo_label, "episodes": config.final_eval_episodes,
+             "seeds": config.seeds, "wall_time": time.time() - start,
+             **{k: summary_stats(v) for k, v in result.final_eval.items()}}
+    atomic_write(os.path.join(run_dir, "final_eval.json"), json.dumps(final, indent=2))
+    return run_dir

@@ -1,0 +1,111 @@
+"""The jitted training loop, run directories, evaluation and the command line."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from demaddpg.cli import main
+from demaddpg.config import TrainConfig, resolve
+from demaddpg.evaluate import evaluate_run
+from demaddpg.train import Trainer, config_from_json, train_run
+
+TINY = TrainConfig(
+    algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
+    hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, progress=False,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def fast_compile():
+    previous = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", previous)
+
+
+@pytest.mark.parametrize("override, names", [
+    ({"algo": "td4"}, "ddpg, maddpg, matd3, de_maddpg"),
+    ({"scenario": "mall"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
+    ({"scenarios": "street,moon"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
+])
+def test_unknown_names_are_rejected_with_the_valid_ones(override, names):
+    with pytest.raises(ValueError, match=names):
+        Trainer(dataclasses.replace(TINY, **override))
+
+
+def test_cli_rejects_unknown_scenario_before_compiling(capsys):
+    with pytest.raises(SystemExit) as error:
+        main(["train", "--scenario", "mall"])
+    assert "valid scenarios: random_landmarks" in str(error.value)
+
+
+def test_inconsistent_schedule_is_rejected():
+    with pytest.raises(ValueError, match="multiple of"):
+        resolve(dataclasses.replace(TINY, eval_every=3))
+    with pytest.raises(ValueError, match="must divide"):
+        resolve(dataclasses.replace(TINY, local_updates=3))
+
+
+def test_resolve_fills_scenario_defaults():
+    config = resolve(TrainConfig(scenario="pie_in_the_face"))
+    assert config.episodes == 10_000 and config.learning_starts == 2048 * 25
+    assert resolve(TrainConfig()).episodes == 20_000
+
+
+def test_same_seed_same_metrics_and_seeds_differ():
+    trainer = Trainer(TINY)
+    a = trainer.train(jax.random.key(5))
+    b = trainer.train(jax.random.key(5))
+    assert len(a.history) == 2
+    for ha, hb in zip(a.history, b.history):
+        assert ha.keys() == hb.keys()
+        for k in ha:
+            np.testing.assert_array_equal(ha[k], hb[k])
+    for k in a.final_eval:
+        np.testing.assert_array_equal(a.final_eval[k], b.final_eval[k])
+    last = a.history[-1]
+    assert np.all(np.isfinite(last["critic_loss"])) and np.all(np.isfinite(last["global_return"]))
+    assert last["global_return"][0] != last["global_return"][1]
+    actors = a.state.learner.actors["params"]["output"]["kernel"]
+    assert not np.array_equal(actors[0], actors[1])
+    # 8 episodes x 25 steps per seed, all in the buffer; training phases happened.
+    assert np.all(np.asarray(a.state.buffer.size) == 200)
+    assert np.isfinite(a.history[0]["actor_loss"]).all()
+
+
+def test_run_directory_and_evaluate(tmp_path):
+    config = dataclasses.replace(TINY, algo="maddpg", td3=False, per=False, seeds=2, run_root=str(tmp_path))
+    run_dir = train_run(config)
+    assert os.path.basename(run_dir).startswith("shopping_mall__maddpg__")
+    files = set(os.listdir(run_dir))
+    assert {"config.json", "metrics.csv", "params.msgpack", "final_eval.json", "checkpoint.msgpack", "tensorboard"} <= files
+    assert os.listdir(os.path.join(run_dir, "tensorboard"))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = config_from_json(f.read())
+    assert saved == resolve(config)
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        rows = list(csv.DictReader(f))
+    assert [(int(r["seed"]), int(r["episode"])) for r in rows] == [(0, 4), (1, 4), (0, 8), (1, 8)]
+    assert all(int(r["env_steps"]) == 25 * int(r["episode"]) for r in rows)
+    with open(os.path.join(run_dir, "final_eval.json")) as f:
+        final = json.load(f)
+    assert len(final["global_return"]["per_seed"]) == 2 and np.isfinite(final["global_return"]["ci95"])
+
+    result = evaluate_run(run_dir, episodes=6, scenario="street")
+    assert result["scenario"] == "street" and result["trained_on"] == "shopping_mall"
+    g = np.array(result["global_return"]["per_seed"])
+    from scipy import stats
+
+    half = stats.t.ppf(0.975, 1) * g.std(ddof=1) / np.sqrt(2)
+    np.testing.assert_allclose(result["global_return"]["ci95"], half, rtol=1e-6)
+    np.testing.assert_allclose(result["global_return"]["mean"], g.mean(), rtol=1e-6)
+    assert os.path.exists(os.path.join(run_dir, "eval__street__6.json"))
+    with pytest.raises(ValueError, match="valid scenarios"):
+        evaluate_run(run_dir, episodes=6, scenario="moon")

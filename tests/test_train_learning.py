@@ -1,0 +1,70 @@
+"""Learning checks (slow): DE-MADDPG beats random on the dense local reward, and beats doing
+nothing on the global reward of a scene easy enough to learn in about a minute."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from demaddpg.config import TrainConfig, make_env
+from demaddpg.train import Trainer
+
+pytestmark = pytest.mark.slow
+
+BASE = TrainConfig(algo="de_maddpg", td3=True, seeds=1, num_envs=8, batch_size=256, learning_starts=1000,
+                   eval_episodes=64, final_eval_episodes=256, progress=False)
+
+EASY_SCENE = {
+    # One bystander standing still 0.3 from a VIP held still, at 65°, 25° from guard 0's start
+    # (no contact, not blocked): unprotected it threatens 0.01 ** (0.3 / 0.4) = 0.0316 every
+    # step, i.e. −0.79 per episode; guard 0 blocks it after moving about 0.05.
+    "num_bystanders": "1", "num_visible": "1", "bystander_start": "((0.1268, 0.2719),)",
+    "vip_start": "(0.0, 0.0)", "vip_force": "0.0", "walker_force": "0.0", "occlusion": "'body'",
+}
+
+
+def rollout_returns(env, policy, key, episodes: int = 256):
+    """Mean global and local return of `policy(key, obs) -> actions` over `episodes` episodes."""
+
+    def episode(key):
+        k_reset, k_run = jax.random.split(key)
+        obs, state = env.reset(k_reset)
+
+        def step(carry, k):
+            obs, state = carry
+            k_act, k_env = jax.random.split(k)
+            obs, state, reward, _, _ = env.step(k_env, state, policy(k_act, obs))
+            return (obs, state), (reward.global_, reward.local.sum())
+
+        _, (g, l) = jax.lax.scan(step, (obs, state), jax.random.split(k_run, env.max_steps))
+        return g.sum(), l.sum()
+
+    g, l = jax.jit(jax.vmap(episode))(jax.random.split(key, episodes))
+    return float(g.mean()), float(l.mean())
+
+
+def test_local_return_beats_random_on_shopping_mall():
+    config = dataclasses.replace(BASE, scenario="shopping_mall", episodes=480, eval_every=160)
+    result = Trainer(config).train(jax.random.key(0))
+    env = make_env(config)
+    random = lambda k, obs: jax.random.uniform(k, (env.num_agents, 2), minval=-1.0, maxval=1.0)
+    _, random_local = rollout_returns(env, random, jax.random.key(1))
+    learned_local = float(result.final_eval["local_return"][0])
+    # Random guards leave the band almost at once (≈ −80 of the worst −100); trained ones stay in it.
+    assert learned_local > random_local + 0.3 * abs(random_local), (learned_local, random_local)
+
+
+def test_global_return_beats_noop_on_easy_scene():
+    # PER and wider exploration noise: the global reward only changes in a thin blocking region.
+    config = dataclasses.replace(BASE, scenario="shopping_mall", per=True, exploration_noise=0.3, episodes=800,
+                                 eval_every=160, env_overrides=EASY_SCENE)
+    result = Trainer(config).train(jax.random.key(0))
+    env = make_env(config)
+    noop_global, _ = rollout_returns(env, lambda k, obs: jnp.zeros((env.num_agents, 2)), jax.random.key(1))
+    learned_global = float(result.final_eval["global_return"][0])
+    assert noop_global < -0.5, noop_global  # the scene really threatens the VIP when nobody moves
+    assert learned_global > 0.5 * noop_global, (learned_global, noop_global)
