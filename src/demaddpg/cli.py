@@ -1,0 +1,200 @@
+"""`demaddpg` command line: one subcommand per entry of the dict in `main()`."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Annotated, Union
+
+import tyro
+
+from demaddpg.bench import EnvBench, run_env_bench
+from demaddpg.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
+from demaddpg.config import PRESETS, TrainConfig
+
+
+def _preset_from_args(args: list[str]) -> TrainConfig:
+    """Default TrainConfig of `train`: the preset named by `--preset NAME` (or `--preset=NAME`)."""
+    for i, arg in enumerate(args):
+        name = None
+        if arg == "--preset" and i + 1 < len(args):
+            name = args[i + 1]
+        elif arg.startswith("--preset="):
+            name = arg.split("=", 1)[1]
+        if name is not None:
+            if name not in PRESETS:
+                raise SystemExit(f"error: unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+            return PRESETS[name]
+    return PRESETS["default"]
+
+
+RESUME_OVERRIDABLE = ("progress",)
+"""Options a resumed run may change: they do not affect what it computes."""
+
+
+def _given_fields(args: list[str]) -> set[str]:
+    """TrainConfig fields named on the command line (`--num-envs 4`, `--num_envs=4`, `--no-td3`)."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    given = set()
+    for arg in args:
+        if not arg.startswith("--"):
+            continue
+        name = arg[2:].split("=", 1)[0].replace("-", "_")
+        if name not in names and name.startswith("no_") and name[3:] in names:
+            name = name[3:]
+        if name in names:
+            given.add(name)
+    return given
+
+
+def _check_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) -> None:
+    """SystemExit if the command line asks a resumed run for anything other than what it was trained with."""
+    from demaddpg.train import read_config
+
+    saved = read_config(run_dir)
+    clashes = [f"--{name.replace('_', '-')}: the run has {getattr(saved, name)!r}, the command line asks for "
+               f"{getattr(asked, name)!r}"
+               for name in sorted(given - set(RESUME_OVERRIDABLE)) if getattr(asked, name) != getattr(saved, name)]
+    if clashes:
+        raise SystemExit(f"error: cannot resume {run_dir} with different options (start a new run instead):\n  "
+                         + "\n  ".join(clashes))
+
+
+def _train_command(default: TrainConfig, args: list[str]):
+    def train(
+        config: Annotated[TrainConfig, tyro.conf.arg(name="")] = default,
+        resume: str | None = None,
+        max_chunks: int | None = None,
+    ) -> None:
+        """Train an algorithm on a scenario (seeds vmapped) and write its run directory.
+
+        A checkpoint of the complete training state is written after every chunk (eval_every
+        episodes); `demaddpg train --resume RUN_DIR` continues an interrupted run from it with the
+        run's own config.json, and the result equals an uninterrupted run's.
+
+        Args:
+            resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress). A finished run (final_eval.json present) is left as it is.
+            max_chunks: Stop after this many chunks (of eval_every episodes) in this invocation, leaving a checkpoint to continue with --resume.
+        """
+        from demaddpg.config import resolve
+        from demaddpg.train import is_finished, resume_run, train_run
+
+        try:
+            if resume is None:
+                print(train_run(resolve(config), max_chunks=max_chunks))
+                return
+            given = _given_fields(args)
+            _check_resume_options(resume, config, given)
+            if is_finished(resume):
+                print(f"{resume} is already finished (final_eval.json exists); nothing to resume")
+                return
+            progress = config.progress if "progress" in given else None
+            print(resume_run(resume, max_chunks=max_chunks, progress=progress))
+        except ValueError as error:
+            raise SystemExit(f"error: {error}")
+
+    return train
+
+
+def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario: str | None = None, seed: int = 0) -> None:
+    """Evaluate a run's deterministic policies on held-out keys (mean ± 95% CI over seeds).
+
+    Args:
+        run_dir: Run directory written by `demaddpg train`.
+        episodes: Episodes per seed.
+        scenario: Evaluate on this scenario instead of the one trained on.
+        seed: Selects the held-out evaluation keys.
+    """
+    from demaddpg.evaluate import evaluate_run, format_result
+
+    try:
+        print(format_result(evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed)))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
+def bench(
+    what: Annotated[
+        Union[
+            Annotated[EnvBench, tyro.conf.subcommand("env")],
+            Annotated[UpdatesBench, tyro.conf.subcommand("updates")],
+            Annotated[ReplayBench, tyro.conf.subcommand("replay")],
+        ],
+        tyro.conf.OmitSubcommandPrefixes,
+    ],
+) -> None:
+    """Throughput benchmarks."""
+    if isinstance(what, EnvBench):
+        try:
+            run_env_bench(what)
+        except ValueError as error:
+            raise SystemExit(f"error: {error}")
+    elif isinstance(what, UpdatesBench):
+        print_table(bench_updates(what))
+    elif isinstance(what, ReplayBench):
+        print_table(bench_replay(what))
+
+
+def demo(
+    out_dir: str = "demo", episodes: int = 256, seed: int = 0, gifs: bool = True
+) -> None:
+    """Compare the scripted policies (noop, random, greedy) on every scenario; one greedy GIF each.
+
+    Args:
+        out_dir: Where demo_table.md and the GIFs go.
+        episodes: Episodes per scenario and policy (the same keys for every policy).
+        seed: Seed of the episode keys.
+        gifs: Write one greedy GIF per scenario.
+    """
+    from demaddpg.demo import demo as run_demo
+
+    run_demo(out_dir=out_dir, episodes=episodes, seed=seed, gifs=gifs)
+
+
+def render(
+    scenario: str = "random_landmarks",
+    policy: str = "greedy",
+    episodes: int = 1,
+    out: str = "demo/episode.gif",
+    seed: int = 0,
+    size: int = 400,
+    fps: int = 10,
+    occlusion: str = "center",
+) -> None:
+    """Animate episodes of a scripted policy to a GIF (or MP4).
+
+    Args:
+        scenario: random_landmarks, shopping_mall, street or pie_in_the_face.
+        policy: Scripted policy: noop, random or greedy.
+        episodes: Consecutive episodes in the animation (max_steps + 1 frames each).
+        out: Output file, .gif or .mp4.
+        seed: Seed of the episode keys.
+        size: Frame width and height in pixels.
+        fps: Frames per second.
+        occlusion: Line-of-sight rule: center or body.
+    """
+    from demaddpg.render import render as run_render
+
+    try:
+        run_render(scenario=scenario, policy=policy, episodes=episodes, out=out, seed=seed, size=size, fps=fps,
+                   occlusion=occlusion)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
+def main(args: list[str] | None = None) -> None:
+    args = list(sys.argv[1:] if args is None else args)
+    tyro.extras.subcommand_cli_from_dict(
+        {
+            "train": _train_command(_preset_from_args(args), args),
+            "evaluate": evaluate,
+            "bench": bench,
+            "demo": demo,
+            "render": render,
+        },
+        args=args,
+    )
+
+
+if __name__ == "__main__":
+    main()

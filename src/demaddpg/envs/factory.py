@@ -1,0 +1,22 @@
+"""Building environments: one scenario (`make`) or several drawn per episode (`make_multi`)."""
+
+from __future__ import annotations
+
+from demaddpg.envs.core import Env
+from demaddpg.envs.scenarios import SCENARIOS, scenario_params
+
+
+def make(scenario: str, **overrides) -> Env:
+    """The environment of one scenario (`SCENARIOS`), with any `ScenarioParams` field overridden."""
+    return Env((scenario_params(scenario, **overrides),))
+
+
+def make_multi(scenarios: list[str] | tuple[str, ...], **overrides) -> Env:
+    """An environment that draws one of `scenarios` uniformly at the start of every episode."""
+    if isinstance(scenarios, str):
+        scenarios = [s for s in scenarios.split(",") if s]
+    if not scenarios:
+        raise ValueError(f"make_multi needs at least one scenario; valid scenarios: {', '.join(SCENARIOS)}")
+    if len(set(scenarios)) != len(scenarios):
+        raise ValueError(f"make_multi got a scenario twice: {list(scenarios)}")
+    return Env(tuple(scenario_params(s, **overrides) for s in scenarios))

@@ -1,0 +1,70 @@
+"""Jitted rollouts of a policy over many parallel episodes (`lax.scan` over steps, `vmap` over envs).
+
+Shape legend: E parallel episodes, T = `max_steps`, N guards.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from demaddpg.envs.core import Env, EnvState
+from demaddpg.envs.heuristics import Policy
+
+
+class EpisodeStats(NamedTuple):
+    """Per-episode results of `evaluate_policy`, each `[E]`."""
+
+    global_return: jax.Array  # Σ_t r_g
+    local_return: jax.Array  # Σ_i Σ_t r_l,i
+    residual_threat: jax.Array  # mean over steps of T
+    unprotected_threat: jax.Array  # mean over steps of T0 (nothing blocked)
+    guards_in_band: jax.Array  # mean over steps of the fraction of guards in the reward band
+
+
+def episode(env: Env, policy: Policy, key: jax.Array):
+    """One full episode of `policy` from `env.reset`: `(states, rewards, infos)`.
+
+    `states` holds the T + 1 states (the reset one first) stacked on a leading axis; `rewards`
+    and `infos` the T steps'. Pure: jit and vmap it.
+    """
+    key_reset, key_steps = jax.random.split(key)
+    obs, state = env.reset(key_reset)
+
+    def one_step(carry, step_key):
+        obs, state = carry
+        key_act, key_env = jax.random.split(step_key)
+        actions = policy(key_act, env, state, obs)
+        obs, next_state, reward, _, info = env.step(key_env, state, actions)
+        return (obs, next_state), (next_state, reward, info)
+
+    _, (states, rewards, infos) = jax.lax.scan(one_step, (obs, state), jax.random.split(key_steps, env.max_steps))
+    states = jax.tree.map(lambda first, rest: jnp.concatenate([first[None], rest]), state, states)
+    return states, rewards, infos
+
+
+@partial(jax.jit, static_argnums=(0, 1, 3))
+def _evaluate(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -> EpisodeStats:
+    def stats(episode_key):
+        _, rewards, infos = episode(env, policy, episode_key)
+        return EpisodeStats(
+            global_return=jnp.sum(rewards.global_),
+            local_return=jnp.sum(rewards.local),
+            residual_threat=jnp.mean(infos["residual_threat"]),
+            unprotected_threat=jnp.mean(infos["total_threat"]),
+            guards_in_band=jnp.mean(infos["guards_in_band"]),
+        )
+
+    return jax.vmap(stats)(jax.random.split(key, num_episodes))
+
+
+def evaluate_policy(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -> EpisodeStats:
+    """Run `num_episodes` episodes of `policy` in parallel (episode e from `split(key, E)[e]`),
+    jitted; returns per-episode `EpisodeStats` (`[E]` each). The same key gives every policy
+    the same scenes, so policies compare on common random numbers."""
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    return _evaluate(env, policy, key, int(num_episodes))
