@@ -377,3 +377,21 @@ def test_counts_are_parameters():
     assert obs.shape == (32, 8 + 28 + 62)
     obs, *_ = jit_step(env)(jax.random.key(0), state, jnp.zeros((32, 2)))
     assert np.all(np.isfinite(obs))
+
+
+def test_stream_alignment_matches_the_dense_formula_unbatched_and_vmapped():
+    from demaddpg.envs.core import stream_alignment
+    from demaddpg.envs.physics import unit
+
+    pos = jax.random.uniform(jax.random.key(0), (6, 10, 2), minval=-1, maxval=1)
+    vel = jax.random.normal(jax.random.key(1), (6, 10, 2)).at[:, 3].set(0.0)
+
+    def dense(p, v):
+        k = p.shape[0]
+        same = (np.arange(k)[:, None] % 2) == (np.arange(k)[None, :] % 2)
+        near = np.linalg.norm(p[:, None] - p[None], axis=-1) < 0.5
+        return (same & near).astype(np.float32) @ np.asarray(unit(v))
+
+    want = np.stack([dense(np.asarray(p), v) for p, v in zip(pos, vel)])
+    np.testing.assert_allclose(stream_alignment(pos[0], vel[0], 0.25), want[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(jax.vmap(stream_alignment, in_axes=(0, 0, None))(pos, vel, 0.25), want, rtol=1e-5, atol=1e-6)

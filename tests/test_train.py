@@ -109,3 +109,65 @@ def test_run_directory_and_evaluate(tmp_path):
     assert os.path.exists(os.path.join(run_dir, "eval__street__6.json"))
     with pytest.raises(ValueError, match="valid scenarios"):
         evaluate_run(run_dir, episodes=6, scenario="moon")
+
+
+RESUME = dataclasses.replace(TINY, episodes=12, batch_size=16, hidden=(8,), eval_episodes=2, final_eval_episodes=2,
+                             buffer_size=250)
+"""Three chunks; the replay (250 < 300 transitions) wraps around in the last, so its ring and sum-tree are exercised."""
+
+
+def _plain(tree):
+    """Numpy leaves, PRNG keys as their raw data (keys cannot be compared directly)."""
+    return jax.tree.map(lambda x: np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+                                             else x), tree)
+
+
+def _csv_rows(run_dir):
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        return [{k: v for k, v in row.items() if k != "wall_time"} for row in csv.DictReader(f)]
+
+
+def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
+    from demaddpg.train import is_finished, load_checkpoint, load_learner, metric_rows, resume_run
+
+    config = dataclasses.replace(RESUME, run_root=str(tmp_path))
+    run_dir = train_run(config, max_chunks=1)
+    assert not is_finished(run_dir) and "params.msgpack" not in os.listdir(run_dir)
+    assert [int(r["episode"]) for r in _csv_rows(run_dir)] == [4, 4]
+    # The second chunk's metrics.csv rows are lost, as if killed right after the checkpoint.
+    resume_run(run_dir, max_chunks=1)
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        lines = f.readlines()
+    with open(os.path.join(run_dir, "metrics.csv"), "w") as f:
+        f.writelines(lines[:3])
+
+    with pytest.raises(SystemExit, match="--algo: the run has 'de_maddpg', the command line asks for 'ddpg'"):
+        main(["train", "--resume", run_dir, "--algo", "ddpg"])
+    with pytest.raises(SystemExit, match="--scenario: the run has 'shopping_mall'"):
+        main(["train", "--resume", run_dir, "--scenario", "street"])
+    main(["train", "--resume", run_dir, "--algo", "de_maddpg", "--td3", "--no-progress"])
+    assert is_finished(run_dir)
+    capsys.readouterr()
+    main(["train", "--resume", run_dir])
+    assert "already finished" in capsys.readouterr().out
+
+    trainer = Trainer(config)
+    whole = trainer.train(jax.random.key(config.seed))
+    saved, rows, _ = load_checkpoint(run_dir)
+    assert saved.chunks_done == 3 and int(saved.segment) == int(whole.progress.segment) == 300 // 50
+    # Every array of the final training state (learner, optimisers, targets, replay incl. sum-tree,
+    # env states, observations, keys, running returns) is bit-for-bit the uninterrupted one.
+    jax.tree.map(np.testing.assert_array_equal, _plain(saved.states), _plain(whole.state))
+    learner = load_learner(os.path.join(run_dir, "params.msgpack"), config)
+    jax.tree.map(np.testing.assert_array_equal, _plain(learner), _plain(whole.state.learner))
+    assert int(np.asarray(saved.states.buffer.size)[0]) == 250
+    expected = [row for h in whole.history for row in metric_rows(h, config.seeds, 0.0)]
+    for row in expected:
+        row.pop("wall_time")
+    got = _csv_rows(run_dir)
+    assert [(int(r["seed"]), int(r["episode"])) for r in got] == [(0, 4), (1, 4), (0, 8), (1, 8), (0, 12), (1, 12)]
+    assert got == [{k: str(v) for k, v in row.items()} for row in expected]
+    with open(os.path.join(run_dir, "final_eval.json")) as f:
+        final = json.load(f)
+    for name, values in whole.final_eval.items():
+        assert final[name]["per_seed"] == values.astype(np.float64).tolist()

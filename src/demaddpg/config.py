@@ -177,12 +177,21 @@ def resolve(config: TrainConfig) -> TrainConfig:
     if config.preset not in PRESETS:
         raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
     env = make_env(config)  # validates the environment overrides
-    episodes = config.episodes
-    if episodes is None:
-        episodes = PIE_EPISODES if config.scenario_list == ("pie_in_the_face",) else 20_000
-    learning_starts = config.learning_starts
-    if learning_starts is None:
-        learning_starts = config.batch_size * env.max_steps
+    if config.episodes is None and config.scenario_list == ("pie_in_the_face",):
+        config = dataclasses.replace(config, episodes=PIE_EPISODES)
+    return resolve_schedule(config, env.max_steps)
+
+
+def resolve_schedule(config: TrainConfig, max_steps: int) -> TrainConfig:
+    """Fill the budget defaults and check the schedule for episodes of `max_steps` steps (ValueError).
+
+    Shared by the built-in scenarios (`resolve`) and own PettingZoo environments, whose episode
+    length the caller states.
+    """
+    if max_steps < 1:
+        raise ValueError(f"episodes must last at least one step, got max_steps={max_steps}")
+    episodes = 20_000 if config.episodes is None else config.episodes
+    learning_starts = config.batch_size * max_steps if config.learning_starts is None else config.learning_starts
     config = dataclasses.replace(config, episodes=episodes, learning_starts=learning_starts)
 
     def need(ok: bool, msg: str):
@@ -198,12 +207,12 @@ def resolve(config: TrainConfig) -> TrainConfig:
     need(0.0 <= config.gamma <= 1.0, f"gamma must be in [0, 1], got {config.gamma}")
     need(len(config.hidden) >= 1 and min(config.hidden) >= 1, f"hidden must be positive widths, got {config.hidden}")
     segment = config.num_envs * config.train_every
-    need(config.eval_every * env.max_steps % segment == 0,
-         f"eval_every * max_steps ({config.eval_every} * {env.max_steps}) must be a multiple of "
+    need(config.eval_every * max_steps % segment == 0,
+         f"eval_every * max_steps ({config.eval_every} * {max_steps}) must be a multiple of "
          f"num_envs * train_every ({config.num_envs} * {config.train_every}) so every chunk holds whole training phases")
     need(config.episodes % config.eval_every == 0,
          f"episodes ({config.episodes}) must be a multiple of eval_every ({config.eval_every})")
-    total = config.episodes * env.max_steps
+    total = config.episodes * max_steps
     need(min(config.buffer_size, total) >= config.batch_size,
          f"replay capacity min(buffer_size, episodes * max_steps) = {min(config.buffer_size, total)} "
          f"is smaller than batch_size {config.batch_size}")

@@ -14,7 +14,7 @@ import os
 import jax
 
 from demaddpg.config import SCENARIOS, resolve
-from demaddpg.train import Trainer, atomic_write, config_from_json, load_learner, summary_stats
+from demaddpg.train import Trainer, atomic_write, load_learner, read_config, summary_stats
 
 TEST_STREAM = 4
 """Key stream of `evaluate`: disjoint from training, periodic and final evaluation keys."""
@@ -22,13 +22,16 @@ TEST_STREAM = 4
 
 def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None, seed: int = 0) -> dict:
     """Evaluate the final parameters of `run_dir`; writes `eval__<scenario>__<episodes>.json` there."""
-    with open(os.path.join(run_dir, "config.json")) as f:
-        config = config_from_json(f.read())
+    config = read_config(run_dir)
     if scenario is not None and scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    learner = load_learner(os.path.join(run_dir, "params.msgpack"), config)
+    params = os.path.join(run_dir, "params.msgpack")
+    if not os.path.isfile(params):
+        raise ValueError(f"{run_dir} has no final parameters yet (an interrupted run?); "
+                         f"finish it with `demaddpg train --resume {run_dir}`")
+    learner = load_learner(params, config)
     target = config if scenario is None else dataclasses.replace(config, scenario=scenario, scenarios="")
     trainer = Trainer(resolve(target))
     seed_keys = trainer.seed_keys(jax.random.key(config.seed))

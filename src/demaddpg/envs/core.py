@@ -7,6 +7,7 @@ multi-scenario env), M visible bystanders, O = 8 + 4M + 2(N − 1) observation s
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -338,6 +339,23 @@ def nearest_landmark(points: jax.Array, landmarks: jax.Array) -> jax.Array:
     return jnp.min(jnp.where(closest, index, landmarks.shape[0]), axis=1)
 
 
+@functools.partial(physics.env_axis_last, static_argnums=(2,))
+def stream_alignment(pos: jax.Array, vel: jax.Array, radius_sq: float) -> jax.Array:
+    """`[K, 2]` sum of the unit velocities of each walker's same-stream neighbours (itself
+    included, as in Vicsek's model) within `sqrt(radius_sq)`; streams alternate with the index.
+    `pos, vel: [K, 2]` (trailing batch axes allowed)."""
+    k = pos.shape[0]
+    speed = jnp.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
+    safe = jnp.where(speed > 0, speed, 1.0)
+    ux, uy = jnp.where(speed > 0, vel[:, 0] / safe, 0.0), jnp.where(speed > 0, vel[:, 1] / safe, 0.0)
+    dx = pos[:, None, 0] - pos[None, :, 0]  # [K, K, ...]
+    dy = pos[:, None, 1] - pos[None, :, 1]
+    index = jax.lax.broadcasted_iota(jnp.int32, (k, k) + (1,) * (dx.ndim - 2), 0)
+    other = jax.lax.broadcasted_iota(jnp.int32, (k, k) + (1,) * (dx.ndim - 2), 1)
+    weight = jnp.where(((index % 2) == (other % 2)) & (dx * dx + dy * dy < radius_sq), 1.0, 0.0)
+    return jnp.stack([jnp.sum(weight * ux[None], axis=1), jnp.sum(weight * uy[None], axis=1)], axis=1)
+
+
 def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, key_noise: jax.Array):
     """`(force: [K, 2], walker_target: [K], walker_wait: [K])` of the scenario's bystanders."""
     k = p.num_bystanders
@@ -360,10 +378,8 @@ def _bystander_forces(p: ScenarioParams, state: EnvState, key_walk: jax.Array, k
         return jnp.where(frozen[:, None], 0.0, force), target, wait
     if p.behaviour == "stream":
         direction = jnp.where((jnp.arange(k) % 2 == 0)[:, None], jnp.array([0.0, 1.0]), jnp.array([0.0, -1.0]))
-        same_stream = (jnp.arange(k)[:, None] % 2) == (jnp.arange(k)[None, :] % 2)
-        near = physics.safe_norm(state.bystander_pos[:, None, :] - state.bystander_pos[None]) < p.street_neighbour_radius
-        neighbours = (same_stream & near).astype(jnp.float32)  # includes itself, as in Vicsek's model
-        heading = physics.unit(neighbours @ physics.unit(state.bystander_vel) + direction)
+        alignment = stream_alignment(state.bystander_pos, state.bystander_vel, p.street_neighbour_radius**2)
+        heading = physics.unit(alignment + direction)
         theta = jax.random.uniform(key_noise, (k,), minval=-p.street_noise, maxval=p.street_noise)
         cos, sin = jnp.cos(theta), jnp.sin(theta)
         rotated = jnp.stack([cos * heading[:, 0] - sin * heading[:, 1], sin * heading[:, 0] + cos * heading[:, 1]], -1)

@@ -6,9 +6,10 @@ Shape legend: E entities, 2 spatial dimensions.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 CONTACT_FORCE = 100.0
 CONTACT_MARGIN = 1e-3
@@ -49,7 +50,7 @@ def _pair_terms(delta_x, delta_y, size_sum, contact_force, margin):
     return jnp.where(apart, contact_force * penetration / dist, 0.0)  # coincident: no direction, no force
 
 
-def env_axis_last(fn):
+def env_axis_last(fn=None, *, static_argnums: tuple[int, ...] = ()):
     """`fn` whose batching rule moves the vmapped env axis to the end of every array.
 
     XLA's CPU code vectorises the innermost axis; pair axes are short (≈ 15) and the env axis
@@ -57,15 +58,29 @@ def env_axis_last(fn):
     takes and returns arrays and must be written for arbitrary trailing batch axes (index and
     reduce leading axes only); unbatched arguments get a trailing axis of 1 that broadcasts.
     """
-    wrapped = jax.custom_batching.custom_vmap(fn)
+    if fn is None:
+        return functools.partial(env_axis_last, static_argnums=static_argnums)
 
-    @wrapped.def_vmap
-    def rule(axis_size, in_batched, *args):
-        moved = [jnp.moveaxis(a, 0, -1) if batched else a[..., None] for a, batched in zip(args, in_batched)]
-        out = fn(*moved)
-        return jnp.moveaxis(jnp.broadcast_to(out, out.shape[:-1] + (axis_size,)), -1, 0), True
+    @functools.wraps(fn)
+    def call(*args):
+        static = {i: args[i] for i in static_argnums}
+        arrays = [a for i, a in enumerate(args) if i not in static]
 
-    return wrapped
+        def with_static(*arrays):
+            it = iter(arrays)
+            return fn(*[static[i] if i in static else next(it) for i in range(len(args))])
+
+        wrapped = jax.custom_batching.custom_vmap(with_static)
+
+        @wrapped.def_vmap
+        def rule(axis_size, in_batched, *arrays):
+            moved = [jnp.moveaxis(a, 0, -1) if batched else a[..., None] for a, batched in zip(arrays, in_batched)]
+            out = with_static(*moved)
+            return jnp.moveaxis(jnp.broadcast_to(out, out.shape[:-1] + (axis_size,)), -1, 0), True
+
+        return wrapped(*arrays)
+
+    return call
 
 
 def _same_set_forces(pos, size, contact_force, margin):
@@ -73,28 +88,34 @@ def _same_set_forces(pos, size, contact_force, margin):
 
     Each unordered pair once: pairs (i, i + s) are the slices `[:A − s]` and `[s:]`, so the
     function holds no index constants (a `custom_vmap` inside `lax.switch` may hold none).
+    Components stay separate arrays: XLA's CPU loops are fastest on plain `[P, E]` arrays.
     """
     num = pos.shape[0]
+    x, y = pos[:, 0], pos[:, 1]
     shifts = range(1, num)
-    delta = jnp.concatenate([pos[: num - s] - pos[s:] for s in shifts])  # [P, 2, ...]
+    dx = jnp.concatenate([x[: num - s] - x[s:] for s in shifts])  # [P, ...]
+    dy = jnp.concatenate([y[: num - s] - y[s:] for s in shifts])
     size_sum = jnp.concatenate([size[: num - s] + size[s:] for s in shifts])
-    pair_force = _pair_terms(delta[:, 0], delta[:, 1], size_sum, contact_force, margin)[:, None] * delta
-    force = jnp.zeros_like(pos)
+    coef = _pair_terms(dx, dy, size_sum, contact_force, margin)
+    pair_x, pair_y = coef * dx, coef * dy  # on i from i + s; the opposite on i + s
+    force_x, force_y = jnp.zeros_like(x), jnp.zeros_like(y)
     start = 0
     for s in shifts:
-        f = pair_force[start : start + num - s]  # on i from i + s; the opposite on i + s
+        fx, fy = pair_x[start : start + num - s], pair_y[start : start + num - s]
         start += num - s
-        rest = [(0, 0)] * (f.ndim - 1)
-        force = force + jnp.pad(f, [(0, s)] + rest) - jnp.pad(f, [(s, 0)] + rest)
-    return force
+        rest = [(0, 0)] * (fx.ndim - 1)
+        force_x = force_x + jnp.pad(fx, [(0, s)] + rest) - jnp.pad(fx, [(s, 0)] + rest)
+        force_y = force_y + jnp.pad(fy, [(0, s)] + rest) - jnp.pad(fy, [(s, 0)] + rest)
+    return jnp.stack([force_x, force_y], axis=1)
 
 
 def _cross_set_forces(pos_a, size_a, pos_b, size_b, collide_b, contact_force, margin):
     """`pos_a: [A, 2, ...]`, `pos_b: [B, 2, ...]` → force on each of A from all of B, `[A, 2, ...]`."""
-    delta = pos_a[:, None] - pos_b[None]  # [A, B, 2, ...]
-    size_sum = size_a[:, None] + size_b[None]
-    coef = jnp.where(collide_b[None], _pair_terms(delta[:, :, 0], delta[:, :, 1], size_sum, contact_force, margin), 0.0)
-    return jnp.sum(coef[:, :, None] * delta, axis=1)
+    dx = pos_a[:, None, 0] - pos_b[None, :, 0]  # [A, B, ...]
+    dy = pos_a[:, None, 1] - pos_b[None, :, 1]
+    coef = _pair_terms(dx, dy, size_a[:, None] + size_b[None], contact_force, margin)
+    coef = jnp.where(collide_b[None], coef, 0.0)
+    return jnp.stack([jnp.sum(coef * dx, axis=1), jnp.sum(coef * dy, axis=1)], axis=1)
 
 
 def pair_contact_forces(

@@ -1,0 +1,193 @@
+"""Training on an own PettingZoo ParallelEnv through the host loop (SPEC §2 "Own environments")."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from demaddpg.config import TrainConfig
+from demaddpg.own_env import EnvInterface, train_parallel_env
+
+STEPS = 10
+BOUND = 0.25
+"""Action bounds [-0.25, 0.25]: the policy's [-1, 1] is scaled onto them."""
+
+
+@pytest.fixture(autouse=True, scope="module")
+def fast_compile():
+    previous = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", previous)
+
+
+class LineEnv(ParallelEnv):
+    """Two agents on a line: local reward 1 − |x_i − g_i| for being near their own targets, global
+    reward min(|x_0 − x_1|, 0.5) for being apart; terminated when one leaves [−1, 1], truncated
+    after 10 steps. Every step is logged as the learner should store it."""
+
+    metadata = {"name": "line_v0"}
+
+    def __init__(self, report_global: bool = True):
+        self.possible_agents = ["left", "right"]
+        self.agents = []
+        self.report_global = report_global
+        self.log: list[dict] = []
+
+    def observation_space(self, agent):
+        return spaces.Box(-np.inf, np.inf, (3,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Box(-BOUND, BOUND, (1,), np.float32)
+
+    def _obs(self):
+        return {a: np.array([self.x[i], self.goal[i] - self.x[i], self.x[1 - i] - self.x[i]], np.float32)
+                for i, a in enumerate(self.possible_agents)}
+
+    def reset(self, seed=None, options=None):
+        rng = np.random.default_rng(seed)
+        self.x, self.goal, self.t = rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.6, 0.6, 2), 0
+        self.agents = list(self.possible_agents)
+        return self._obs(), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        before = self._obs()
+        move = np.array([actions[a][0] for a in self.possible_agents], np.float64)
+        self.x = self.x + move
+        self.t += 1
+        local = 1.0 - np.abs(self.x - self.goal)
+        global_ = min(abs(self.x[0] - self.x[1]), 0.5)
+        terminated = bool(np.any(np.abs(self.x) > 1.0))
+        truncated = self.t >= STEPS and not terminated
+        obs = self._obs()
+        self.log.append({"obs": np.stack(list(before.values())), "actions": move / BOUND, "local": local,
+                         "global": global_ if self.report_global else local.mean(), "next_obs": np.stack(list(obs.values())),
+                         "terminated": terminated, "truncated": truncated})
+        infos = {a: ({"global_reward": global_} if self.report_global else {}) for a in self.agents}
+        rewards = {a: float(local[i]) for i, a in enumerate(self.possible_agents)}
+        done = dict.fromkeys(self.agents, terminated), dict.fromkeys(self.agents, truncated)
+        if terminated or truncated:
+            self.agents = []
+        return obs, rewards, *done, infos
+
+
+CONFIG = TrainConfig(algo="de_maddpg", seeds=1, episodes=160, num_envs=2, train_every=10, batch_size=64,
+                     hidden=(32, 32), global_updates=8, local_updates=8, learning_starts=200, eval_every=80,
+                     eval_episodes=4, final_eval_episodes=64, exploration_noise=0.3, progress=False)
+
+
+def maker(report_global: bool = True):
+    made = []
+
+    def env_fn():
+        made.append(LineEnv(report_global))
+        return made[-1]
+
+    return env_fn, made
+
+
+def stored(buffer, count):
+    return jax.tree.map(lambda x: np.asarray(x)[0, :count], buffer.data)
+
+
+def expected(made, segments, num_envs):
+    """The host loop's transitions in buffer order: segment, then step, then env."""
+    order = [made[e].log[g * CONFIG.train_every + t] for g in range(segments) for t in range(CONFIG.train_every)
+             for e in range(num_envs)]
+    return {k: np.array([row[k] for row in order]) for k in order[0]}
+
+
+def random_local_return(key, episodes=256):
+    env = LineEnv()
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    total = 0.0
+    for _ in range(episodes):
+        env.reset(seed=int(rng.integers(2**31)))
+        while env.agents:
+            _, rewards, _, _, _ = env.step({a: rng.uniform(-BOUND, BOUND, 1) for a in env.agents})
+            total += sum(rewards.values())
+    return total / episodes
+
+
+def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
+    env_fn, made = maker()
+    result = train_parallel_env(env_fn, CONFIG, jax.random.key(0), episode_steps=STEPS, run_root=str(tmp_path))
+    assert len(made) == CONFIG.seeds * CONFIG.num_envs + 1
+    total = CONFIG.episodes * STEPS
+    assert int(result.buffer.size[0]) == total == sum(len(env.log) for env in made[:2])
+    want = expected(made, total // (CONFIG.num_envs * CONFIG.train_every), CONFIG.num_envs)
+    got = stored(result.buffer, total)
+    np.testing.assert_allclose(got.obs, want["obs"], rtol=1e-6)
+    np.testing.assert_allclose(got.actions[..., 0], want["actions"], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(got.next_obs, want["next_obs"], rtol=1e-6)
+    np.testing.assert_allclose(got.reward_local, want["local"], rtol=1e-6)
+    np.testing.assert_allclose(got.reward_total, want["local"], rtol=1e-6)
+    np.testing.assert_allclose(got.reward_global, want["global"], rtol=1e-6)
+    np.testing.assert_array_equal(got.terminated, want["terminated"].astype(np.float32))
+    # Both kinds of ending happened; only terminations are stored as terminal.
+    assert want["terminated"].sum() > 0 and want["truncated"].sum() > 0
+    assert not np.any(got.terminated[want["truncated"]])
+    # After an ending the next stored obs is the fresh episode's, not the final one.
+    ends = np.flatnonzero(want["terminated"] | want["truncated"])
+    assert ends.size and not np.allclose(got.obs[ends[0] + CONFIG.num_envs], got.next_obs[ends[0]])
+
+    run_dir = result.run_dir
+    assert os.path.basename(run_dir).startswith("line_v0__de_maddpg__")
+    assert {"config.json", "metrics.csv", "params.msgpack", "final_eval.json", "tensorboard"} <= set(os.listdir(run_dir))
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    assert saved["own_env"]["agents"] == ["left", "right"] and saved["own_env"]["episode_steps"] == STEPS
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        assert len(f.readlines()) == 1 + CONFIG.episodes // CONFIG.eval_every
+    assert np.all(np.isfinite(result.history[-1]["critic_loss"]))
+
+    learned = float(result.final_eval["local_return"][0])
+    baseline = random_local_return(jax.random.key(1))
+    # Random agents drift off their targets (≈ 11 of the best 20); trained ones walk to them (≈ 17.5).
+    assert learned > baseline + 4.0, (learned, baseline)
+
+
+def test_global_reward_falls_back_to_the_mean_of_the_agents_rewards():
+    env_fn, made = maker(report_global=False)
+    config = dataclasses.replace(CONFIG, episodes=4, eval_every=2, final_eval_episodes=1, eval_episodes=1,
+                                 batch_size=16, learning_starts=64)
+    result = train_parallel_env(env_fn, config, jax.random.key(3), episode_steps=STEPS)
+    got = stored(result.buffer, 40)
+    want = expected(made, 2, 2)
+    np.testing.assert_allclose(got.reward_global, want["local"].mean(-1), rtol=1e-6)
+    assert result.run_dir is None
+
+
+class MixedEnv(LineEnv):
+    def action_space(self, agent):
+        return spaces.Discrete(3)
+
+
+def test_bad_environments_are_rejected_clearly():
+    with pytest.raises(ValueError, match="action space of left is Discrete; only Box spaces"):
+        EnvInterface.of(MixedEnv())
+    with pytest.raises(ValueError, match=r"only apply to the built-in scenarios"):
+        train_parallel_env(LineEnv, dataclasses.replace(CONFIG, uvfa=True), jax.random.key(0), episode_steps=STEPS)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("demaddpg.envs.pettingzoo_env") is None,
+                    reason="demaddpg.envs.pettingzoo_env (the escort ParallelEnv) is not there yet")
+def test_escort_parallel_env_runs_through_the_host_loop():
+    from demaddpg.envs.pettingzoo_env import parallel_env
+
+    config = TrainConfig(algo="maddpg", seeds=1, episodes=2, num_envs=1, train_every=25, batch_size=16, hidden=(8,),
+                         learning_starts=25, eval_every=2, eval_episodes=1, final_eval_episodes=1, progress=False)
+    result = train_parallel_env(lambda: parallel_env("shopping_mall"), config, jax.random.key(0), episode_steps=25)
+    assert int(result.buffer.size[0]) == 50
+    data = stored(result.buffer, 50)
+    # Episodes of the escort env end by truncation only; its infos carry the global reward r_g = −T <= 0.
+    assert not data.terminated.any() and np.all(data.reward_global <= 0)
+    assert np.isfinite(result.history[-1]["critic_loss"]).all() and np.isfinite(result.final_eval["residual_threat"]).all()
