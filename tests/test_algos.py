@@ -19,13 +19,7 @@ from demaddpg.algos.update import update_phase
 N, O, A, G, B = 2, 3, 2, 4, 2
 
 
-@pytest.fixture(autouse=True, scope="module")
-def fast_compile():
-    """Tiny networks: XLA's optimisation passes cost far more than they save here."""
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
+pytestmark = pytest.mark.usefixtures("fast_compile")
 
 
 def jit_spec(fn):

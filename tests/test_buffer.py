@@ -14,12 +14,7 @@ from demaddpg.algos.buffer import (
 from demaddpg.algos.sumtree import sumtree_find, sumtree_init, sumtree_leaves, sumtree_sample, sumtree_set, sumtree_total
 
 
-@pytest.fixture(autouse=True, scope="module")
-def fast_compile():
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
+pytestmark = pytest.mark.usefixtures("fast_compile")
 
 
 def check_consistent(tree, reference: np.ndarray):

@@ -21,12 +21,7 @@ BOUND = 0.25
 """Action bounds [-0.25, 0.25]: the policy's [-1, 1] is scaled onto them."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def fast_compile():
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
+pytestmark = pytest.mark.usefixtures("fast_compile")
 
 
 class LineEnv(ParallelEnv):

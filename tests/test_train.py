@@ -22,12 +22,7 @@ TINY = TrainConfig(
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def fast_compile():
-    previous = jax.config.read("jax_disable_most_optimizations")
-    jax.config.update("jax_disable_most_optimizations", True)
-    yield
-    jax.config.update("jax_disable_most_optimizations", previous)
+pytestmark = pytest.mark.usefixtures("fast_compile")
 
 
 @pytest.mark.parametrize("override, names", [
@@ -171,3 +166,15 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
         final = json.load(f)
     for name, values in whole.final_eval.items():
         assert final[name]["per_seed"] == values.astype(np.float64).tolist()
+
+
+def test_summary_stats_of_one_seed_has_no_ci_and_is_strict_json():
+    import json
+
+    from demaddpg.train import summary_stats
+
+    one = summary_stats([-1.5])
+    assert one == {"mean": -1.5, "ci95": None, "per_seed": [-1.5]}
+    json.dumps(one, allow_nan=False)
+    two = summary_stats([1.0, 3.0])  # t_{0.975, 1} · s / √2 with s = √2
+    assert two["ci95"] == pytest.approx(12.706204736, rel=1e-6)

@@ -52,5 +52,6 @@ def format_result(result: dict) -> str:
              f"({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI over seeds)"]
     for name in ("global_return", "local_return", "residual_threat"):
         stats = result[name]
-        lines.append(f"  {name:16s} {stats['mean']:9.4f} ± {stats['ci95']:.4f}")
+        spread = "(one seed: no CI)" if stats["ci95"] is None else f"± {stats['ci95']:.4f}"
+        lines.append(f"  {name:16s} {stats['mean']:9.4f} {spread}")
     return "\n".join(lines)

@@ -432,13 +432,13 @@ def load_checkpoint(run_dir: str, trainer: Trainer | None = None) -> tuple[Train
 
 
 def summary_stats(values) -> dict:
-    """Mean and 95% Student-t confidence half-width over seeds."""
+    """Mean and 95% Student-t confidence half-width over seeds (`None` with one seed: JSON has no NaN)."""
     from scipy import stats
 
     values = np.asarray(values, dtype=np.float64)
     mean = float(values.mean())
     if values.size < 2:
-        return {"mean": mean, "ci95": float("nan"), "per_seed": values.tolist()}
+        return {"mean": mean, "ci95": None, "per_seed": values.tolist()}
     half = float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size))
     return {"mean": mean, "ci95": half, "per_seed": values.tolist()}
 
