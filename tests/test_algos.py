@@ -1,4 +1,5 @@
-"""Loss targets, actor gradients, gradient isolation and reductions between variants (SPEC §2)."""
+"""Loss targets, actor gradients, gradient isolation, the phase schedule and reductions between
+variants (SPEC §2), each against numbers computed independently of the update code."""
 
 from __future__ import annotations
 
@@ -9,15 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from demaddpg.algos import de_maddpg, single_critic
-from demaddpg.algos.buffer import Transition, buffer_add, buffer_init, sample_prioritised, update_priorities
-from demaddpg.algos import common
+from demaddpg.algos import baselines, de_maddpg
 from demaddpg.algos.common import AlgoSpec, smooth_target_actions, td_target
 from demaddpg.algos.networks import actor_apply, critic_apply
-from demaddpg.algos.update import update_phase
+from demaddpg.algos.replay import Transition, prioritised_replay, uniform_replay
 
 N, O, A, G, B = 2, 3, 2, 4, 2
-
+GAMMA = 0.9
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
@@ -27,23 +26,18 @@ def jit_spec(fn):
     return jax.jit(fn, static_argnums=0)
 
 
-init_learner = jit_spec(common.init_learner)
-actor_losses = jit_spec(common.actor_losses)
-agent_critic_loss = jit_spec(common.agent_critic_loss)
-global_critic_loss = jit_spec(common.global_critic_loss)
-update_actors = jit_spec(common.update_actors)
-update_agent_critics = jit_spec(common.update_agent_critics)
-update_global_critic = jit_spec(common.update_global_critic)
-de_actor_step = jit_spec(de_maddpg.actor_step)
-single_critic_step = jit_spec(single_critic.critic_step)
-single_actor_step = jit_spec(single_critic.actor_step)
-GAMMA = 0.9
+de_init = jit_spec(de_maddpg.init)
+base_init = jit_spec(baselines.init)
+global_critic_loss = jit_spec(de_maddpg.global_critic_loss)
+local_critic_loss = jit_spec(de_maddpg.local_critic_loss)
+global_critic_step = jit_spec(de_maddpg.global_critic_step)
+local_and_actor_step = jit_spec(de_maddpg.local_and_actor_step)
+base_critic_loss = jit_spec(baselines.critic_loss)
 
 
 def make_spec(**kw) -> AlgoSpec:
-    base = dict(num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, hidden=(8,), decomposed=True, centralised=False,
-                twin=True, smoothing=True, per=False, uvfa=False, critic_steps=2, actor_steps=1, batch_size=B,
-                gamma=GAMMA, tau=0.5)
+    base = dict(algo="de_maddpg", num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, hidden=(8,), twin=True, per=False,
+                uvfa=False, critic_steps=2, actor_steps=1, batch_size=B, gamma=GAMMA, tau=0.5)
     base.update(kw)
     return AlgoSpec(**base)
 
@@ -69,7 +63,7 @@ def hand_batch() -> Transition:
     """Two samples: the first ends by termination, the second is a truncation (terminated = 0)."""
     batch = random_batch(jax.random.key(3))
     return batch.replace(reward_global=jnp.array([1.0, -0.5]), reward_local=jnp.array([[0.0, -1.0], [-1.0, 0.0]]),
-                         terminated=jnp.array([1.0, 0.0]))
+                         reward_total=jnp.array([[0.5, -0.5], [-0.25, 0.25]]), terminated=jnp.array([1.0, 0.0]))
 
 
 def test_td_target_bootstraps_through_truncation_only():
@@ -78,28 +72,39 @@ def test_td_target_bootstraps_through_truncation_only():
 
 
 def test_global_target_uses_twin_minimum_and_termination():
-    spec = make_spec(smoothing=False)
-    learner = init_learner(spec, jax.random.key(0))
+    spec = make_spec(target_noise=0.0)
+    learner = de_init(spec, jax.random.key(0))
     learner = learner.replace(target_global_critic=constant_output(learner.target_global_critic, [0.7, -0.3]))
     online = constant_output(learner.global_critic, [0.2, 0.4])
-    batch = hand_batch()
-    loss, td = global_critic_loss(spec, online, learner, batch, jnp.ones(B), jax.random.key(1))
+    loss, td = global_critic_loss(spec, online, learner, hand_batch(), jnp.ones(B), jax.random.key(1))
     y = np.array([1.0, -0.5 + GAMMA * -0.3])  # min(0.7, -0.3) = -0.3; no bootstrap after termination
-    expected = np.mean((0.2 - y) ** 2) + np.mean((0.4 - y) ** 2)
-    np.testing.assert_allclose(loss, expected, rtol=1e-6)
+    np.testing.assert_allclose(loss, np.mean((0.2 - y) ** 2) + np.mean((0.4 - y) ** 2), rtol=1e-6)
     np.testing.assert_allclose(td, (np.abs(0.2 - y) + np.abs(0.4 - y)) / 2, rtol=1e-6)
 
 
 def test_local_target_uses_local_reward():
     spec = make_spec()
-    learner = init_learner(spec, jax.random.key(0))
-    learner = learner.replace(target_critics=constant_output(learner.target_critics, [[2.0], [-1.0]]))
-    online = constant_output(learner.critics, [[0.5], [0.0]])
-    batch = hand_batch()
-    loss, _ = agent_critic_loss(spec, online, learner, batch, batch.reward_local, jnp.ones(B), jax.random.key(1))
+    learner = de_init(spec, jax.random.key(0))
+    learner = learner.replace(target_local_critics=constant_output(learner.target_local_critics, [2.0, -1.0]))
+    online = constant_output(learner.local_critics, [0.5, 0.0])
+    loss = local_critic_loss(spec, online, learner, hand_batch())
     y0 = np.array([0.0, -1.0 + GAMMA * 2.0])
     y1 = np.array([-1.0, 0.0 + GAMMA * -1.0])
     np.testing.assert_allclose(loss, np.mean((0.5 - y0) ** 2) + np.mean((0.0 - y1) ** 2), rtol=1e-6)
+
+
+def test_baseline_target_uses_entangled_reward_and_twin_minimum():
+    spec = make_spec(algo="maddpg", twin=True, target_noise=0.0)
+    learner = base_init(spec, jax.random.key(0))
+    learner = learner.replace(target_critics=constant_output(learner.target_critics, [[1.0, 3.0], [-2.0, 0.5]]))
+    online = constant_output(learner.critics, [[0.0, 0.1], [0.2, 0.3]])
+    loss, td = base_critic_loss(spec, online, learner, hand_batch(), jnp.ones(B), jax.random.key(1))
+    y = [np.array([0.5, -0.25 + GAMMA * 1.0]), np.array([-0.5, 0.25 + GAMMA * -2.0])]  # r_total, min over twins
+    q = [[0.0, 0.1], [0.2, 0.3]]
+    expected = sum(np.mean((q[i][k] - y[i]) ** 2) for i in range(N) for k in range(2))
+    np.testing.assert_allclose(loss, expected, rtol=1e-6)
+    np.testing.assert_allclose(td, np.mean([np.abs(q[i][k] - y[i]) for i in range(N) for k in range(2)], axis=0),
+                               rtol=1e-6)
 
 
 def test_target_policy_smoothing_is_clipped():
@@ -113,37 +118,46 @@ def test_target_policy_smoothing_is_clipped():
 
 
 def test_per_importance_weights_in_loss():
-    spec = make_spec(smoothing=False, twin=False, per=True)
-    learner = init_learner(spec, jax.random.key(0))
+    spec = make_spec(twin=False, per=True)
+    learner = de_init(spec, jax.random.key(0))
     learner = learner.replace(target_global_critic=constant_output(learner.target_global_critic, [0.0]))
     online = constant_output(learner.global_critic, [0.5])
     batch = hand_batch()
-    example = jax.tree.map(lambda x: x[0], batch)
-    buffer = buffer_add(buffer_init(example, 2, prioritised=True), batch)
-    alpha, eps = 0.6, 1e-6
-    buffer = update_priorities(buffer, jnp.array([0, 1]), jnp.array([1.0, 3.0]), alpha, eps)
-    beta = 0.5
-    sampled, slots, weights = sample_prioritised(buffer, jax.random.key(2), 64, beta)
+    alpha, eps, beta = 0.6, 1e-6, 0.5
+    replay = prioritised_replay(2, 64, alpha, eps)
+    buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], batch)), batch)
+    buffer = replay.update_priorities(buffer, jnp.array([0, 1]), jnp.array([1.0, 3.0]))
+    sampled, slots, weights = replay.sample(buffer, jax.random.key(2), beta)
     p = (np.array([1.0, 3.0]) + eps) ** alpha
-    prob = p / p.sum()
-    w_all = (2 * prob) ** -beta
+    w_all = (2 * p / p.sum()) ** -beta
     np.testing.assert_allclose(weights, w_all[np.asarray(slots)] / w_all[np.asarray(slots)].max(), rtol=1e-5)
     loss, _ = global_critic_loss(spec, online, learner, sampled, weights, jax.random.key(1))
     y = np.array([1.0, -0.5])[np.asarray(slots)]
     np.testing.assert_allclose(loss, np.mean(np.asarray(weights) * (0.5 - y) ** 2), rtol=1e-5)
 
 
+def test_uniform_replay_returns_unit_weights_and_ignores_priorities():
+    batch = random_batch(jax.random.key(0), 8)
+    replay = uniform_replay(8, 16)
+    buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], batch)), batch)
+    assert buffer.priorities is None
+    sample = replay.sample(buffer, jax.random.key(1), 0.4)
+    np.testing.assert_array_equal(sample.weights, np.ones(16))
+    np.testing.assert_array_equal(sample.batch.reward_global, np.asarray(batch.reward_global)[np.asarray(sample.slots)])
+    assert replay.update_priorities(buffer, sample.slots, jnp.ones(16)) is buffer
+
+
 def test_actor_gradient_is_sum_of_critic_action_gradients():
     spec = make_spec(uvfa=True)
-    learner = init_learner(spec, jax.random.key(4))
+    learner = de_init(spec, jax.random.key(4))
     batch = random_batch(jax.random.key(5))
-    grads = jax.jit(jax.grad(lambda p: jnp.sum(common.actor_losses(spec, p, learner, batch))))(learner.actors)
+    grads = jax.jit(jax.grad(lambda p: de_maddpg.actor_loss(spec, p, learner, batch)))(learner.actors)
 
     actor_model, critic_model = spec.actor_model, spec.critic_model
     q_global = lambda s_a: critic_apply(critic_model, jax.tree.map(lambda x: x[0], learner.global_critic), s_a)
     for i in range(N):
         actor_i = jax.tree.map(lambda x: x[i], learner.actors)
-        local_i = jax.tree.map(lambda x: x[i, 0], learner.critics)
+        local_i = jax.tree.map(lambda x: x[i], learner.local_critics)
         expected = jax.tree.map(jnp.zeros_like, actor_i)
         for j in range(B):
             o, g = batch.obs[j], batch.goal[j]
@@ -164,87 +178,145 @@ def test_actor_gradient_is_sum_of_critic_action_gradients():
             np.testing.assert_allclose(g_, e, rtol=1e-4, atol=1e-6)
 
 
+def test_global_weight_scales_only_the_global_term():
+    spec = make_spec()
+    learner = de_init(spec, jax.random.key(4))
+    batch = random_batch(jax.random.key(5))
+    q_global, q_local = de_maddpg.actor_objectives(spec, learner.actors, learner, batch)
+    weighted = de_maddpg.actor_loss(dataclasses.replace(spec, global_weight=3.0), learner.actors, learner, batch)
+    np.testing.assert_allclose(weighted, -np.sum(3.0 * np.asarray(q_global) + np.asarray(q_local)), rtol=1e-6)
+
+
 def _changed(before, after) -> list[bool]:
     return [not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(before), jax.tree.leaves(after))]
 
 
 def test_gradient_isolation():
     spec = make_spec()
-    learner = init_learner(spec, jax.random.key(0))
+    learner = de_init(spec, jax.random.key(0))
     batch = random_batch(jax.random.key(1))
-    ones = jnp.ones(B)
 
-    after, _, _ = update_global_critic(spec, learner, batch, ones, jax.random.key(2))
+    after, _, _ = global_critic_step(spec, learner, batch, jnp.ones(B), jax.random.key(2))
     assert all(_changed(learner.global_critic, after.global_critic))
-    for name in ("actors", "target_actors", "critics", "target_critics"):
+    for name in ("actors", "target_actors", "local_critics", "target_local_critics"):
         assert not any(_changed(getattr(learner, name), getattr(after, name))), name
 
-    after, _, _ = update_agent_critics(spec, learner, batch, batch.reward_local, ones, jax.random.key(2))
-    assert any(_changed(learner.critics, after.critics))
-    for name in ("actors", "global_critic", "target_global_critic"):
-        assert not any(_changed(getattr(learner, name), getattr(after, name))), name
-
-    after, _ = update_actors(spec, learner, batch)
-    for name in ("critics", "global_critic", "target_critics", "target_global_critic"):
+    after, _ = local_and_actor_step(spec, learner, batch)
+    assert all(_changed(learner.local_critics, after.local_critics))
+    assert all(_changed(learner.actors, after.actors))
+    for name in ("global_critic", "target_global_critic", "global_critic_opt"):
         assert not any(_changed(getattr(learner, name), getattr(after, name))), name
     # Agent i's loss reaches actor i only.
-    jac = jax.jit(jax.jacrev(lambda p: common.actor_losses(spec, p, learner, batch)))(learner.actors)
+    per_agent = lambda p: -sum(de_maddpg.actor_objectives(spec, p, learner, batch))
+    jac = jax.jit(jax.jacrev(per_agent))(learner.actors)
     for leaf in jax.tree.leaves(jac):
         per_pair = np.abs(np.asarray(leaf)).reshape(N, N, -1).sum(-1)  # [loss i, actor j]
         assert np.all(per_pair[~np.eye(N, dtype=bool)] == 0.0)
         assert np.all(per_pair[np.eye(N, dtype=bool)] > 0.0)
 
 
-def filled_buffer(key, prioritised: bool, size: int = 64):
+def filled(replay, key, size: int = 64):
     batch = random_batch(key, size)
-    return buffer_add(buffer_init(jax.tree.map(lambda x: x[0], batch), size, prioritised), batch)
+    return replay.add(replay.init(jax.tree.map(lambda x: x[0], batch)), batch)
 
 
-def assert_trees_equal(a, b):
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
-        np.testing.assert_array_equal(x, y)
+def adam_count(opt_state) -> np.ndarray:
+    """Steps taken by every network of a stack: optax's Adam keeps a per-network counter."""
+    return np.asarray(opt_state[1][0].count)
 
 
-def test_matd3_reduces_to_maddpg():
-    maddpg = make_spec(decomposed=False, centralised=True, twin=False, smoothing=False, critic_steps=2, actor_steps=2,
-                       batch_size=16)
-    matd3 = dataclasses.replace(maddpg, twin=True, smoothing=True, critic_steps=4)
-    reduced = dataclasses.replace(matd3, twin=False, smoothing=False, critic_steps=matd3.actor_steps)
-    assert reduced == maddpg
-    buffer = filled_buffer(jax.random.key(0), prioritised=False)
+def test_matd3_with_identical_twins_no_smoothing_and_delay_one_is_maddpg():
+    """Twin critics that start equal stay equal (each twin's loss term only moves that twin), their
+    minimum is either, σ = 0 smoothing is no smoothing, and delay 1 is MADDPG's schedule."""
+    maddpg = make_spec(algo="maddpg", twin=False, critic_steps=2, actor_steps=2, batch_size=16)
+    matd3 = dataclasses.replace(maddpg, algo="matd3", twin=True, target_noise=0.0)
+    replay = uniform_replay(64, 16)
+    buffer = filled(replay, jax.random.key(0))
+    single = base_init(maddpg, jax.random.key(1))
+    twin = base_init(matd3, jax.random.key(1))
+    duplicate = lambda tree: jax.tree.map(lambda x: jnp.concatenate([x, x], axis=1), tree)  # [N, 1] -> [N, 2]
+    twin = twin.replace(actors=single.actors, target_actors=single.target_actors, actor_opt=single.actor_opt,
+                        critics=duplicate(single.critics), target_critics=duplicate(single.target_critics),
+                        critic_opt=duplicate(single.critic_opt))
     key = jax.random.key(9)
-    out_a = jax.jit(lambda l: update_phase(maddpg, l, buffer, key, 0.4, 1))(init_learner(maddpg, jax.random.key(1)))
-    out_b = jax.jit(lambda l: update_phase(reduced, l, buffer, key, 0.4, 1))(init_learner(reduced, jax.random.key(1)))
-    assert_trees_equal(out_a[0], out_b[0])
-    twin_out = jax.jit(lambda l: update_phase(matd3, l, buffer, key, 0.4, 1))(init_learner(matd3, jax.random.key(1)))
-    assert twin_out[0].critics["params"]["output"]["bias"].shape == (N, 2, 1)
+    out_single, _, _ = jax.jit(lambda l: baselines.train_phase(maddpg, replay, l, buffer, key, 0.4))(single)
+    out_twin, _, _ = jax.jit(lambda l: baselines.train_phase(matd3, replay, l, buffer, key, 0.4))(twin)
+    for x, y in zip(jax.tree.leaves(out_single.actors), jax.tree.leaves(out_twin.actors)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    for k in range(2):
+        twin_k = jax.tree.map(lambda x: x[:, k:k + 1], out_twin.critics)
+        for x, y in zip(jax.tree.leaves(out_single.critics), jax.tree.leaves(twin_k)):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    smoothed = dataclasses.replace(matd3, target_noise=0.2)
+    out_smoothed, _, _ = jax.jit(lambda l: baselines.train_phase(smoothed, replay, l, buffer, key, 0.4))(twin)
+    assert any(_changed(out_twin.critics, out_smoothed.critics))
 
 
-def test_de_maddpg_without_global_term_is_independent_ddpg_on_local_reward():
-    de = make_spec(global_term=False, twin=False, smoothing=False)
-    ddpg = dataclasses.replace(de, decomposed=False, global_term=True)
-    learner = init_learner(de, jax.random.key(0))
-    batch = random_batch(jax.random.key(1), 16)
-    local_batch = batch.replace(reward_total=batch.reward_local)  # ddpg on r_l (α = 0)
-    out_de, _ = de_actor_step(de, learner, batch, jax.random.key(2))
-    l2 = learner.replace(global_critic=None, target_global_critic=None, global_opt=None)
-    l2, _, _ = single_critic_step(ddpg, l2, local_batch, jnp.ones(16), jax.random.key(2))
-    out_ddpg, _ = single_actor_step(ddpg, l2, local_batch, jax.random.key(3))
-    for name in ("actors", "critics", "target_actors", "target_critics"):
-        for x, y in zip(jax.tree.leaves(getattr(out_de, name)), jax.tree.leaves(getattr(out_ddpg, name))):
-            np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
-    with_global, _ = de_actor_step(dataclasses.replace(de, global_term=True), learner, batch, jax.random.key(2))
-    assert any(_changed(out_de.actors, with_global.actors))
+@pytest.mark.parametrize("critic_steps, actor_steps", [(4, 2), (2, 4)])
+def test_de_maddpg_phase_makes_the_scheduled_steps(critic_steps, actor_steps):
+    """Per-episode (4 global : 2 local) and interval (1 : 2 per 4 env steps, here doubled) schedules."""
+    spec = make_spec(critic_steps=critic_steps, actor_steps=actor_steps, batch_size=16)
+    replay = uniform_replay(64, 16)
+    learner = de_init(spec, jax.random.key(1))
+    new, _, losses = jax.jit(lambda l: de_maddpg.train_phase(spec, replay, l, filled(replay, jax.random.key(0)),
+                                                             jax.random.key(3), 0.4))(learner)
+    np.testing.assert_array_equal(adam_count(new.global_critic_opt), [critic_steps] * 2)
+    np.testing.assert_array_equal(adam_count(new.local_critic_opt), [actor_steps] * N)
+    np.testing.assert_array_equal(adam_count(new.actor_opt), [actor_steps] * N)
+    assert all(np.isfinite(v) for v in jax.device_get(losses).values())
 
 
-@pytest.mark.parametrize("per", [False, True])
-def test_update_phase_runs_and_changes_priorities(per):
-    spec = make_spec(per=per, batch_size=16)
-    buffer = filled_buffer(jax.random.key(0), prioritised=per)
-    learner = init_learner(spec, jax.random.key(1))
-    new, new_buffer, losses = jax.jit(lambda l, b: update_phase(spec, l, b, jax.random.key(3), 0.4, 2))(learner, buffer)
-    assert np.isfinite(losses["critic_loss"]) and np.isfinite(losses["actor_loss"])
-    assert all(_changed(learner.actors, new.actors))
-    if per:
-        assert not np.array_equal(buffer.priorities.nodes, new_buffer.priorities.nodes)
-        assert float(new_buffer.max_priority) >= 1.0
+def test_de_maddpg_phase_is_two_global_steps_then_one_local_step():
+    """The policy delay: a phase of 2 global and 1 local + actor step equals those steps by hand,
+    in that order, with the phase's documented key use."""
+    spec = make_spec(twin=False, per=True, critic_steps=2, actor_steps=1, batch_size=16)
+    replay = prioritised_replay(64, 16)
+    buffer = filled(replay, jax.random.key(0))
+    learner = de_init(spec, jax.random.key(1))
+    key, beta = jax.random.key(3), 0.4
+    got, got_buffer, _ = jax.jit(lambda l, b: de_maddpg.train_phase(spec, replay, l, b, key, beta))(learner, buffer)
+
+    from demaddpg.algos.replay import sample_uniform
+
+    (round_key,) = jax.random.split(key, 1)
+    k_global, k_local = jax.random.split(round_key)
+    expected, expected_buffer = learner, buffer
+    for step_key in jax.random.split(k_global, 2):
+        k_sample, k_smooth = jax.random.split(step_key)
+        batch, slots, weights = replay.sample(expected_buffer, k_sample, beta)
+        before = expected
+        expected, td_abs, _ = global_critic_step(spec, expected, batch, weights, k_smooth)
+        # The stored priority is (|δ| + ε)^α of the critic *before* its step.
+        _, td_check = global_critic_loss(spec, before.global_critic, before, batch, weights, k_smooth)
+        np.testing.assert_allclose(td_abs, td_check, rtol=1e-6)
+        expected_buffer = replay.update_priorities(expected_buffer, slots, td_abs)
+        leaves = np.asarray(expected_buffer.priorities.nodes)[expected_buffer.priorities.num_leaves:]
+        unique = np.unique(np.asarray(slots), return_index=True)[1]
+        np.testing.assert_allclose(leaves[np.asarray(slots)[unique]],
+                                   (np.asarray(td_abs)[unique] + 1e-6) ** 0.6, rtol=1e-5)
+    (local_key,) = jax.random.split(k_local, 1)
+    expected, _ = local_and_actor_step(spec, expected, sample_uniform(expected_buffer, local_key, 16).batch)
+    for x, y in zip(jax.tree.leaves(expected), jax.tree.leaves(got)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(expected_buffer.priorities.nodes, got_buffer.priorities.nodes, rtol=1e-5)
+
+
+def test_baseline_phase_delays_the_actor_and_reuses_the_last_critic_batch():
+    spec = make_spec(algo="matd3", twin=True, critic_steps=4, actor_steps=2, batch_size=16)
+    replay = uniform_replay(64, 16)
+    learner = base_init(spec, jax.random.key(1))
+    new, _, _ = jax.jit(lambda l: baselines.train_phase(spec, replay, l, filled(replay, jax.random.key(0)),
+                                                        jax.random.key(3), 0.4))(learner)
+    np.testing.assert_array_equal(adam_count(new.critic_opt), np.full((N, 2), 4))
+    np.testing.assert_array_equal(adam_count(new.actor_opt), [2] * N)
+    with pytest.raises(ValueError, match=r"critic steps \(3\) to be a multiple of actor steps \(2\)"):
+        baselines.train_phase(dataclasses.replace(spec, critic_steps=3), replay, learner,
+                              filled(replay, jax.random.key(0)), jax.random.key(3), 0.4)
+
+
+def test_ddpg_critics_read_own_observation_and_maddpg_the_joint_one():
+    ddpg, maddpg = make_spec(algo="ddpg", twin=False), make_spec(algo="maddpg", twin=False)
+    width = lambda spec: base_init(spec, jax.random.key(0)).critics["params"]["hidden_0"]["kernel"].shape[-2]
+    assert width(ddpg) == O + A and width(maddpg) == N * (O + A)
+    uvfa = dataclasses.replace(maddpg, uvfa=True)
+    assert width(uvfa) == N * (O + A) + G

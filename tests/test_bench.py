@@ -3,9 +3,9 @@
 import jax
 import pytest
 
-from demaddpg.bench import bench_env, scan_rollout
-from demaddpg.cli import main
-from demaddpg.demo import demo
+from demaddpg.tools.bench import bench_env, scan_rollout
+from demaddpg.tools.cli import main
+from demaddpg.tools.demo import demo
 from demaddpg.envs import make
 
 

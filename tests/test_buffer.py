@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from demaddpg.algos.buffer import (
-    Transition, buffer_add, buffer_init, priority_of, sample_prioritised, sample_uniform, update_priorities,
-)
+from demaddpg.algos.replay import Transition, prioritised_replay, priority_of
 from demaddpg.algos.sumtree import sumtree_find, sumtree_init, sumtree_leaves, sumtree_sample, sumtree_set, sumtree_total
 
 
@@ -84,30 +82,31 @@ def small_transitions(size: int) -> Transition:
 
 def test_buffer_wraps_around_and_new_transitions_get_max_priority():
     batch = small_transitions(6)
-    buffer = buffer_init(jax.tree.map(lambda x: x[0], batch), 8, prioritised=True)
-    buffer = buffer_add(buffer, batch)
-    buffer = update_priorities(buffer, jnp.array([0, 1]), jnp.array([10.0, 0.0]), 0.6, 1e-6)
+    replay = prioritised_replay(8, 256, 0.6, 1e-6)
+    buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], batch)), batch)
+    buffer = replay.update_priorities(buffer, jnp.array([0, 1]), jnp.array([10.0, 0.0]))
     top = float(priority_of(10.0, 0.6, 1e-6))
     np.testing.assert_allclose(float(buffer.max_priority), top, rtol=1e-6)
-    buffer = buffer_add(buffer, small_transitions(4).replace(reward_global=jnp.array([60.0, 70.0, 80.0, 90.0])))
+    buffer = replay.add(buffer, small_transitions(4).replace(reward_global=jnp.array([60.0, 70.0, 80.0, 90.0])))
     assert int(buffer.size) == 8 and int(buffer.position) == 2
     np.testing.assert_array_equal(buffer.data.reward_global, [80, 90, 2, 3, 4, 5, 60, 70])
     leaves = np.asarray(sumtree_leaves(buffer.priorities))[:8]
     np.testing.assert_allclose(leaves[[0, 1, 6, 7]], top, rtol=1e-6)  # overwritten slots re-enter at the max
     np.testing.assert_allclose(leaves[2:6], 1.0)  # first insert: initial max priority 1
-    batch, slots = sample_uniform(buffer, jax.random.key(0), 256)
+    batch, slots, _ = replay.sample(buffer, jax.random.key(0), 0.4)
     np.testing.assert_array_equal(batch.reward_global, np.asarray(buffer.data.reward_global)[np.asarray(slots)])
 
 
 def test_prioritised_sampling_frequencies_follow_p_alpha():
     alpha, eps, size = 0.6, 1e-6, 8
     batch = small_transitions(size)
-    buffer = buffer_add(buffer_init(jax.tree.map(lambda x: x[0], batch), size, prioritised=True), batch)
+    replay = prioritised_replay(size, 512, alpha, eps)
+    buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], batch)), batch)
     td = jnp.array([0.1, 0.5, 1.0, 2.0, 4.0, 0.0, 3.0, 0.25])
-    buffer = update_priorities(buffer, jnp.arange(size), td, alpha, eps)
+    buffer = replay.update_priorities(buffer, jnp.arange(size), td)
 
     def draw(key):
-        return sample_prioritised(buffer, key, 512, 0.4)[1]
+        return replay.sample(buffer, key, 0.4).slots
 
     slots = np.asarray(jax.jit(jax.vmap(draw))(jax.random.split(jax.random.key(1), 100))).ravel()
     counts = np.bincount(slots, minlength=size)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import os
 
@@ -13,8 +12,10 @@ import pytest
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from demaddpg.config import TrainConfig
-from demaddpg.own_env import EnvInterface, train_parallel_env
+from demaddpg.tools.cli import main
+from demaddpg.training import TrainConfig, make_trainer, resume_run, train, train_run
+from demaddpg.training.host_env import EnvInterface
+from demaddpg.training.loop import load_checkpoint
 
 STEPS = 10
 BOUND = 0.25
@@ -74,9 +75,15 @@ class LineEnv(ParallelEnv):
         return obs, rewards, *done, infos
 
 
-CONFIG = TrainConfig(algo="de_maddpg", seeds=1, episodes=160, num_envs=2, train_every=10, batch_size=64,
-                     hidden=(32, 32), global_updates=8, local_updates=8, learning_starts=200, eval_every=80,
-                     eval_episodes=4, final_eval_episodes=64, exploration_noise=0.3, progress=False)
+def line_env() -> LineEnv:
+    """The factory `demaddpg train --env test_own_env:line_env` imports."""
+    return LineEnv()
+
+
+CONFIG = TrainConfig(algo="de_maddpg", env="line_v0", episode_steps=STEPS, seeds=1, episodes=160, num_envs=2,
+                     train_every=10, batch_size=64, hidden=(32, 32), global_updates=8, local_updates=8,
+                     learning_starts=200, eval_every=80, eval_episodes=4, final_eval_episodes=64,
+                     exploration_noise=0.3, progress=False)
 
 
 def maker(report_global: bool = True):
@@ -114,12 +121,14 @@ def random_local_return(key, episodes=256):
 
 def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
     env_fn, made = maker()
-    result = train_parallel_env(env_fn, CONFIG, jax.random.key(0), episode_steps=STEPS, run_root=str(tmp_path))
-    assert len(made) == CONFIG.seeds * CONFIG.num_envs + 1
+    run_dir = train_run(dataclasses.replace(CONFIG, run_root=str(tmp_path)), env_fn=env_fn)
+    assert len(made) == CONFIG.seeds * CONFIG.num_envs + 1  # the training envs and one evaluation env
+    progress, _, _ = load_checkpoint(run_dir, make_trainer(CONFIG, env_fn))
+    made = made[:CONFIG.seeds * CONFIG.num_envs]
     total = CONFIG.episodes * STEPS
-    assert int(result.buffer.size[0]) == total == sum(len(env.log) for env in made[:2])
+    assert int(progress.state.buffer.size[0]) == total == sum(len(env.log) for env in made)
     want = expected(made, total // (CONFIG.num_envs * CONFIG.train_every), CONFIG.num_envs)
-    got = stored(result.buffer, total)
+    got = stored(progress.state.buffer, total)
     np.testing.assert_allclose(got.obs, want["obs"], rtol=1e-6)
     np.testing.assert_allclose(got.actions[..., 0], want["actions"], rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(got.next_obs, want["next_obs"], rtol=1e-6)
@@ -134,31 +143,64 @@ def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
     ends = np.flatnonzero(want["terminated"] | want["truncated"])
     assert ends.size and not np.allclose(got.obs[ends[0] + CONFIG.num_envs], got.next_obs[ends[0]])
 
-    run_dir = result.run_dir
     assert os.path.basename(run_dir).startswith("line_v0__de_maddpg__")
     assert {"config.json", "metrics.csv", "params.msgpack", "final_eval.json", "tensorboard"} <= set(os.listdir(run_dir))
     with open(os.path.join(run_dir, "config.json")) as f:
         saved = json.load(f)
-    assert saved["own_env"]["agents"] == ["left", "right"] and saved["own_env"]["episode_steps"] == STEPS
+    assert saved["env"] == "line_v0" and saved["episode_steps"] == STEPS
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         assert len(f.readlines()) == 1 + CONFIG.episodes // CONFIG.eval_every
-    assert np.all(np.isfinite(result.history[-1]["critic_loss"]))
-
-    learned = float(result.final_eval["local_return"][0])
+    assert np.all(np.isfinite(progress.history[-1]["critic_loss"]))
+    with open(os.path.join(run_dir, "final_eval.json")) as f:
+        learned = json.load(f)["local_return"]["mean"]
     baseline = random_local_return(jax.random.key(1))
     # Random agents drift off their targets (≈ 11 of the best 20); trained ones walk to them (≈ 17.5).
     assert learned > baseline + 4.0, (learned, baseline)
 
 
+SMALL = dataclasses.replace(CONFIG, episodes=6, eval_every=2, final_eval_episodes=1, eval_episodes=1, batch_size=16,
+                            hidden=(8,), global_updates=2, local_updates=1, learning_starts=32)
+
+
 def test_global_reward_falls_back_to_the_mean_of_the_agents_rewards():
     env_fn, made = maker(report_global=False)
-    config = dataclasses.replace(CONFIG, episodes=4, eval_every=2, final_eval_episodes=1, eval_episodes=1,
-                                 batch_size=16, learning_starts=64)
-    result = train_parallel_env(env_fn, config, jax.random.key(3), episode_steps=STEPS)
-    got = stored(result.buffer, 40)
+    result = train(make_trainer(dataclasses.replace(SMALL, episodes=4), env_fn), jax.random.key(3))
+    got = stored(result.state.buffer, 40)
     want = expected(made, 2, 2)
     np.testing.assert_allclose(got.reward_global, want["local"].mean(-1), rtol=1e-6)
-    assert result.run_dir is None
+
+
+def _plain(tree):
+    return jax.tree.map(lambda x: np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+                                             else x), tree)
+
+
+def test_own_env_run_resumes_exactly_and_trains_from_the_command_line(tmp_path, capsys):
+    config = dataclasses.replace(SMALL, env="test_own_env:line_env", run_root=str(tmp_path))
+    run_dir = train_run(config, max_chunks=1)
+    assert "params.msgpack" not in os.listdir(run_dir)
+    main(["train", "--resume", run_dir, "--no-progress"])
+    assert "final_eval.json" in os.listdir(run_dir)
+    trainer = make_trainer(config)
+    resumed, _, _ = load_checkpoint(run_dir, trainer)
+    whole = train(trainer, jax.random.key(config.seed))
+    # Episodes restart at every chunk from seeds of the run key: the resumed run is the uninterrupted one.
+    jax.tree.map(np.testing.assert_array_equal, _plain(resumed.state), _plain(whole.state))
+
+    capsys.readouterr()
+    main(["train", "--env", "test_own_env:line_env", "--episode-steps", "10", "--algo", "maddpg", "--episodes", "4",
+          "--eval-every", "2", "--num-envs", "2", "--train-every", "10", "--batch-size", "16", "--hidden", "8",
+          "--learning-starts", "20", "--eval-episodes", "1", "--final-eval-episodes", "2", "--no-progress",
+          "--run-root", str(tmp_path)])
+    cli_dir = capsys.readouterr().out.strip().splitlines()[-1]
+    assert os.path.basename(cli_dir).startswith("line_env__maddpg__")
+    main(["evaluate", cli_dir, "--episodes", "3", "--json"])
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 3 and set(result["policies"]) == {"learned"}
+    with pytest.raises(SystemExit, match="--env must be package.module:factory"):
+        main(["train", "--env", "nowhere", "--episodes", "4", "--batch-size", "16", "--learning-starts", "20"])
+    with pytest.raises(SystemExit, match="cannot import 'no_such_module'"):
+        main(["train", "--env", "no_such_module:make", "--episodes", "4", "--batch-size", "16", "--learning-starts", "20"])
 
 
 class MixedEnv(LineEnv):
@@ -169,20 +211,19 @@ class MixedEnv(LineEnv):
 def test_bad_environments_are_rejected_clearly():
     with pytest.raises(ValueError, match="action space of left is Discrete; only Box spaces"):
         EnvInterface.of(MixedEnv())
-    with pytest.raises(ValueError, match=r"only apply to the built-in scenarios"):
-        train_parallel_env(LineEnv, dataclasses.replace(CONFIG, uvfa=True), jax.random.key(0), episode_steps=STEPS)
+    with pytest.raises(ValueError, match=r"\['uvfa'\] only apply to the built-in scenarios"):
+        make_trainer(dataclasses.replace(CONFIG, uvfa=True), LineEnv)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("demaddpg.envs.pettingzoo_env") is None,
-                    reason="demaddpg.envs.pettingzoo_env (the escort ParallelEnv) is not there yet")
 def test_escort_parallel_env_runs_through_the_host_loop():
     from demaddpg.envs.pettingzoo_env import parallel_env
 
-    config = TrainConfig(algo="maddpg", seeds=1, episodes=2, num_envs=1, train_every=25, batch_size=16, hidden=(8,),
-                         learning_starts=25, eval_every=2, eval_episodes=1, final_eval_episodes=1, progress=False)
-    result = train_parallel_env(lambda: parallel_env("shopping_mall"), config, jax.random.key(0), episode_steps=25)
-    assert int(result.buffer.size[0]) == 50
-    data = stored(result.buffer, 50)
+    config = TrainConfig(algo="maddpg", env="escort", episode_steps=25, seeds=1, episodes=2, num_envs=1,
+                         train_every=25, batch_size=16, hidden=(8,), learning_starts=25, eval_every=2, eval_episodes=1,
+                         final_eval_episodes=1, progress=False)
+    result = train(make_trainer(config, lambda: parallel_env("shopping_mall")), jax.random.key(0))
+    assert int(result.state.buffer.size[0]) == 50
+    data = stored(result.state.buffer, 50)
     # Episodes of the escort env end by truncation only; its infos carry the global reward r_g = −T <= 0.
     assert not data.terminated.any() and np.all(data.reward_global <= 0)
     assert np.isfinite(result.history[-1]["critic_loss"]).all() and np.isfinite(result.final_eval["residual_threat"]).all()

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from demaddpg.cli import main
+from demaddpg.tools.cli import main
 from demaddpg.envs import make
-from demaddpg.render import COLOURS, Renderer, render
+from demaddpg.envs.render import COLOURS, Renderer, render
 
 
 def _has_colour(frame: np.ndarray, hex_colour: str, tolerance: int = 12) -> bool:

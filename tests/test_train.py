@@ -1,4 +1,4 @@
-"""The jitted training loop, run directories, evaluation and the command line."""
+"""The training driver with the JAX collector, the schedule, run directories, evaluation and the CLI."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import jax
 import numpy as np
 import pytest
 
-from demaddpg.cli import main
-from demaddpg.config import TrainConfig, resolve
-from demaddpg.evaluate import evaluate_run
-from demaddpg.train import Trainer, config_from_json, train_run
+from demaddpg.tools.cli import main
+from demaddpg.training import TrainConfig, make_trainer, resolve, resume_run, train, train_run
+from demaddpg.training.evaluation import evaluate_run
+from demaddpg.training.loop import load_checkpoint, load_run_learner
+from demaddpg.training.rundir import config_from_json, is_finished, metric_rows, summary_stats
+from demaddpg.training.schedule import make_plan
 
 TINY = TrainConfig(
     algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
@@ -29,10 +31,11 @@ pytestmark = pytest.mark.usefixtures("fast_compile")
     ({"algo": "td4"}, "ddpg, maddpg, matd3, de_maddpg"),
     ({"scenario": "mall"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
     ({"scenarios": "street,moon"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
+    ({"schedule": "hourly"}, "per-episode, interval"),
 ])
 def test_unknown_names_are_rejected_with_the_valid_ones(override, names):
     with pytest.raises(ValueError, match=names):
-        Trainer(dataclasses.replace(TINY, **override))
+        make_trainer(dataclasses.replace(TINY, **override))
 
 
 def test_cli_rejects_unknown_scenario_before_compiling(capsys):
@@ -41,11 +44,42 @@ def test_cli_rejects_unknown_scenario_before_compiling(capsys):
     assert "valid scenarios: random_landmarks" in str(error.value)
 
 
-def test_inconsistent_schedule_is_rejected():
-    with pytest.raises(ValueError, match="multiple of"):
-        resolve(dataclasses.replace(TINY, eval_every=3))
-    with pytest.raises(ValueError, match="must divide"):
-        resolve(dataclasses.replace(TINY, local_updates=3))
+def test_any_budget_is_cut_into_whole_training_phases():
+    # E = 8, 25-step phases: a phase every 8 episodes. 1000 episodes = 125 phases; chunks of 400 episodes.
+    plan = make_plan(resolve(TrainConfig(episodes=1000)), 25)
+    assert (plan.total_segments, plan.chunk_segments, plan.num_chunks) == (125, 50, 3)
+    assert [plan.chunk_length(c) for c in range(3)] == [50, 50, 25] and plan.notes == ()
+    # 1001 episodes round to 1000 (whole phases), --eval-every 100 to 96 episodes (12 phases); said, not raised.
+    plan = make_plan(resolve(TrainConfig(episodes=1001, eval_every=100)), 25)
+    assert plan.total_segments == 125 and plan.chunk_segments == 12 and plan.num_chunks == 11
+    assert plan.chunk_length(10) == 5
+    assert "1000 episodes) instead of 25025 (1001 episodes)" in plan.notes[0]
+    assert "evaluation every 96 episodes instead of 100" in plan.notes[1]
+
+
+def test_schedules_give_the_documented_update_counts():
+    per_episode = make_plan(resolve(TrainConfig(num_envs=8)), 25)
+    assert (per_episode.segment_steps, per_episode.critic_steps, per_episode.actor_steps) == (25, 32, 16)
+    interval = make_plan(resolve(TrainConfig(num_envs=8, schedule="interval")), 25)
+    assert (interval.segment_steps, interval.critic_steps, interval.actor_steps) == (4, 8, 16)
+    # Per 25-step episode and env: 25/4 = 6.25 global and 25/2 = 12.5 local + actor updates.
+    per_episode_env = lambda p, n: n * 25 / (p.segment_steps * 8)
+    assert per_episode_env(interval, interval.critic_steps) == 6.25
+    assert per_episode_env(interval, interval.actor_steps) == 12.5
+    matd3 = make_plan(resolve(TrainConfig(algo="matd3", num_envs=8, schedule="interval")), 25)
+    assert (matd3.segment_steps, matd3.critic_steps, matd3.actor_steps) == (2, 16, 8)
+    ddpg = make_plan(resolve(TrainConfig(algo="ddpg", num_envs=8)), 25)
+    assert (ddpg.critic_steps, ddpg.actor_steps) == (16, 16)
+
+
+def test_a_run_that_would_never_train_is_refused_and_a_short_default_warm_up_shortened():
+    with pytest.raises(ValueError, match=r"never train: learning_starts \(25000\) >= all the transitions it collects "
+                                         r"\(25000 = 1000 episodes x 25 steps\)"):
+        make_trainer(TrainConfig(episodes=1000, learning_starts=25000))
+    with pytest.raises(SystemExit, match="would never train"):
+        main(["train", "--episodes", "1000", "--learning-starts", "30000"])
+    with pytest.warns(UserWarning, match="shortened to 2500"):
+        assert resolve(TrainConfig(episodes=1000)).learning_starts == 2500
 
 
 def test_resolve_fills_scenario_defaults():
@@ -54,10 +88,14 @@ def test_resolve_fills_scenario_defaults():
     assert resolve(TrainConfig()).episodes == 20_000
 
 
-def test_same_seed_same_metrics_and_seeds_differ():
-    trainer = Trainer(TINY)
-    a = trainer.train(jax.random.key(5))
-    b = trainer.train(jax.random.key(5))
+@pytest.fixture(scope="module")
+def tiny_trainer():
+    return make_trainer(TINY)
+
+
+def test_same_seed_same_metrics_and_seeds_differ(tiny_trainer):
+    a = train(tiny_trainer, jax.random.key(5))
+    b = train(tiny_trainer, jax.random.key(5))
     assert len(a.history) == 2
     for ha, hb in zip(a.history, b.history):
         assert ha.keys() == hb.keys()
@@ -73,9 +111,15 @@ def test_same_seed_same_metrics_and_seeds_differ():
     # 8 episodes x 25 steps per seed, all in the buffer; training phases happened.
     assert np.all(np.asarray(a.state.buffer.size) == 200)
     assert np.isfinite(a.history[0]["actor_loss"]).all()
+    # 8 episodes of 2 envs = 4 phases of 8 global and 4 local + actor steps (the first phase: 50 stored).
+    count = lambda opt: np.asarray(opt[1][0].count)
+    np.testing.assert_array_equal(count(a.state.learner.global_critic_opt), np.full((2, 2), 4 * 8))
+    np.testing.assert_array_equal(count(a.state.learner.actor_opt), np.full((2, 4), 4 * 4))
+    c = train(tiny_trainer, jax.random.key(6))
+    assert not np.array_equal(c.final_eval["global_return"], a.final_eval["global_return"])
 
 
-def test_run_directory_and_evaluate(tmp_path):
+def test_run_directory_and_evaluate(tmp_path, capsys):
     config = dataclasses.replace(TINY, algo="maddpg", td3=False, per=False, seeds=2, run_root=str(tmp_path))
     run_dir = train_run(config)
     assert os.path.basename(run_dir).startswith("shopping_mall__maddpg__")
@@ -93,17 +137,36 @@ def test_run_directory_and_evaluate(tmp_path):
         final = json.load(f)
     assert len(final["global_return"]["per_seed"]) == 2 and np.isfinite(final["global_return"]["ci95"])
 
-    result = evaluate_run(run_dir, episodes=6, scenario="street")
-    assert result["scenario"] == "street" and result["trained_on"] == "shopping_mall"
-    g = np.array(result["global_return"]["per_seed"])
     from scipy import stats
 
+    result = evaluate_run(run_dir, episodes=6, scenario="street")
+    assert result["scenario"] == "street" and result["trained_on"] == "shopping_mall"
+    g = np.array(result["policies"]["learned"]["global_return"]["per_seed"])
     half = stats.t.ppf(0.975, 1) * g.std(ddof=1) / np.sqrt(2)
-    np.testing.assert_allclose(result["global_return"]["ci95"], half, rtol=1e-6)
-    np.testing.assert_allclose(result["global_return"]["mean"], g.mean(), rtol=1e-6)
+    np.testing.assert_allclose(result["policies"]["learned"]["global_return"]["ci95"], half, rtol=1e-6)
+    np.testing.assert_allclose(result["policies"]["learned"]["global_return"]["mean"], g.mean(), rtol=1e-6)
     assert os.path.exists(os.path.join(run_dir, "eval__street__6.json"))
     with pytest.raises(ValueError, match="valid scenarios"):
         evaluate_run(run_dir, episodes=6, scenario="moon")
+
+    capsys.readouterr()
+    main(["evaluate", run_dir, "--episodes", "5", "--baselines", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["policies"]) == {"learned", "noop", "random", "greedy"}
+    for name in ("noop", "random", "greedy"):
+        for metric in ("global_return", "local_return", "residual_threat"):
+            learned = np.array(out["policies"]["learned"][metric]["per_seed"])
+            other = np.array(out["policies"][name][metric]["per_seed"])
+            diff = learned - other  # same episodes: per-seed paired differences
+            paired = out["paired"][name][metric]
+            np.testing.assert_allclose(paired["mean"], diff.mean(), rtol=1e-5, atol=1e-7)
+            np.testing.assert_allclose(paired["ci95"], stats.t.ppf(0.975, 1) * diff.std(ddof=1) / np.sqrt(2),
+                                       rtol=1e-4, atol=1e-7)
+    # The learned policy's numbers do not depend on whether the baselines are played beside it.
+    alone = evaluate_run(run_dir, episodes=5)
+    assert alone["policies"]["learned"] == out["policies"]["learned"]
+    # noop is the zero action: its local return on shopping_mall starts every guard in the band.
+    assert out["policies"]["noop"]["local_return"]["mean"] <= 0.0
 
 
 RESUME = dataclasses.replace(TINY, episodes=12, batch_size=16, hidden=(8,), eval_episodes=2, final_eval_episodes=2,
@@ -123,8 +186,6 @@ def _csv_rows(run_dir):
 
 
 def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
-    from demaddpg.train import is_finished, load_checkpoint, load_learner, metric_rows, resume_run
-
     config = dataclasses.replace(RESUME, run_root=str(tmp_path))
     run_dir = train_run(config, max_chunks=1)
     assert not is_finished(run_dir) and "params.msgpack" not in os.listdir(run_dir)
@@ -146,16 +207,16 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     main(["train", "--resume", run_dir])
     assert "already finished" in capsys.readouterr().out
 
-    trainer = Trainer(config)
-    whole = trainer.train(jax.random.key(config.seed))
-    saved, rows, _ = load_checkpoint(run_dir)
-    assert saved.chunks_done == 3 and int(saved.segment) == int(whole.progress.segment) == 300 // 50
+    trainer = make_trainer(config)
+    whole = train(trainer, jax.random.key(config.seed))
+    saved, rows, _ = load_checkpoint(run_dir, trainer)
+    assert saved.chunks_done == 3 and int(saved.state.segment) == int(whole.state.segment) == 300 // 50
     # Every array of the final training state (learner, optimisers, targets, replay incl. sum-tree,
     # env states, observations, keys, running returns) is bit-for-bit the uninterrupted one.
-    jax.tree.map(np.testing.assert_array_equal, _plain(saved.states), _plain(whole.state))
-    learner = load_learner(os.path.join(run_dir, "params.msgpack"), config)
+    jax.tree.map(np.testing.assert_array_equal, _plain(saved.state), _plain(whole.state))
+    _, learner = load_run_learner(run_dir)
     jax.tree.map(np.testing.assert_array_equal, _plain(learner), _plain(whole.state.learner))
-    assert int(np.asarray(saved.states.buffer.size)[0]) == 250
+    assert int(np.asarray(saved.state.buffer.size)[0]) == 250
     expected = [row for h in whole.history for row in metric_rows(h, config.seeds, 0.0)]
     for row in expected:
         row.pop("wall_time")
@@ -169,10 +230,6 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
 
 
 def test_summary_stats_of_one_seed_has_no_ci_and_is_strict_json():
-    import json
-
-    from demaddpg.train import summary_stats
-
     one = summary_stats([-1.5])
     assert one == {"mean": -1.5, "ci95": None, "per_seed": [-1.5]}
     json.dumps(one, allow_nan=False)

@@ -10,8 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from demaddpg.config import TrainConfig, make_env
-from demaddpg.train import Trainer
+from demaddpg.training import TrainConfig, make_env, make_trainer, train
 
 pytestmark = pytest.mark.slow
 
@@ -49,7 +48,7 @@ def rollout_returns(env, policy, key, episodes: int = 256):
 
 def test_local_return_beats_random_on_shopping_mall():
     config = dataclasses.replace(BASE, scenario="shopping_mall", episodes=480, eval_every=160)
-    result = Trainer(config).train(jax.random.key(0))
+    result = train(make_trainer(config), jax.random.key(0))
     env = make_env(config)
     random = lambda k, obs: jax.random.uniform(k, (env.num_agents, 2), minval=-1.0, maxval=1.0)
     _, random_local = rollout_returns(env, random, jax.random.key(1))
@@ -62,7 +61,7 @@ def test_global_return_beats_noop_on_easy_scene():
     # PER and wider exploration noise: the global reward only changes in a thin blocking region.
     config = dataclasses.replace(BASE, scenario="shopping_mall", per=True, exploration_noise=0.3, episodes=800,
                                  eval_every=160, env_overrides=EASY_SCENE)
-    result = Trainer(config).train(jax.random.key(0))
+    result = train(make_trainer(config), jax.random.key(0))
     env = make_env(config)
     noop_global, _ = rollout_returns(env, lambda k, obs: jnp.zeros((env.num_agents, 2)), jax.random.key(1))
     learned_global = float(result.final_eval["global_return"][0])

@@ -1,10 +1,27 @@
-"""The algorithm family (SPEC §2): DDPG, MADDPG, MATD3 and DE-MADDPG with TD3/PER/UVFA flags."""
+"""The algorithm family (SPEC §2): DDPG, MADDPG, MATD3 (`baselines`) and DE-MADDPG (`de_maddpg`).
 
-from demaddpg.algos.buffer import ReplayBuffer, Transition, buffer_add, buffer_init
-from demaddpg.algos.common import AlgoSpec, Learner, init_learner, policy_actions
-from demaddpg.algos.update import algo_spec, update_phase
+Each algorithm module exposes `Learner`, `init(spec, key)` and `train_phase(spec, replay,
+learner, buffer, key, beta)`; `algorithm(name)` picks the module of a name.
+"""
+
+from types import ModuleType
+
+from demaddpg.algos import baselines, de_maddpg
+from demaddpg.algos.common import AlgoSpec, policy_actions
+from demaddpg.algos.replay import Replay, ReplayState, Transition, prioritised_replay, uniform_replay
+
+ALGORITHMS: dict[str, ModuleType] = {"ddpg": baselines, "maddpg": baselines, "matd3": baselines, "de_maddpg": de_maddpg}
+"""Algorithm name -> the module holding its update."""
+
+
+def algorithm(name: str) -> ModuleType:
+    """The module of algorithm `name` (ValueError listing the valid names)."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; valid algorithms: {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[name]
+
 
 __all__ = [
-    "AlgoSpec", "Learner", "ReplayBuffer", "Transition", "algo_spec", "buffer_add", "buffer_init",
-    "init_learner", "policy_actions", "update_phase",
+    "ALGORITHMS", "AlgoSpec", "Replay", "ReplayState", "Transition", "algorithm", "policy_actions",
+    "prioritised_replay", "uniform_replay",
 ]

@@ -1,22 +1,156 @@
-"""DE-MADDPG (Algorithm 1 of the paper): a global centralised (twin) critic on r_g shared by all
-agents, a local critic per agent on r_l,i, actors climbing ∇a_i Q_g,1 + ∇a_i Q_l,i (eq. 2)."""
+"""DE-MADDPG (Algorithm 1 of Sheikh & Bölöni 2020): one global centralised critic Q_g(s, a_1..a_N)
+learns the team reward r_g, one local critic Q_l,i(o_i, a_i) per agent learns r_l,i, and actor i
+climbs Q_g,1(s, a_1..π_i(o_i)..a_N) + Q_l,i(o_i, π_i(o_i)) (eq. 2).
+
+With `twin` (TD3) the global critic is a twin with the minimum target and target-policy
+smoothing; with PER its minibatches are prioritised by the twins' mean |TD error|. The local
+critics are plain DDPG critics on uniform minibatches, as in the paper.
+
+Shape legend: B minibatch, N agents, O observation, A action, K twins of the global critic.
+"""
 
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
 
-from demaddpg.algos.buffer import Transition
-from demaddpg.algos.common import AlgoSpec, Learner, update_actors, update_agent_critics, update_global_critic
+from demaddpg.algos.common import (
+    AlgoSpec, apply_twins, central_inputs, first_twin, init_actors, joint_with_own_policy, local_inputs, optimiser,
+    policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
+)
+from demaddpg.algos.networks import Params, critic_apply, init_stacked, target_critic_init
+from demaddpg.algos.replay import Replay, ReplayState, Transition, sample_uniform
 
 
-def critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weights: jax.Array, key: jax.Array):
-    """The global critic on r_g (IS-weighted under PER) -> (learner, |δ| [B], loss)."""
-    return update_global_critic(spec, learner, batch, weights, key)
+@struct.dataclass
+class Learner:
+    """All parameters and optimiser states of one seed."""
+
+    actors: Params
+    """[N] stacked actors."""
+    target_actors: Params
+    actor_opt: optax.OptState
+    global_critic: Params
+    """[K] the global critic Q_g (a twin with TD3)."""
+    target_global_critic: Params
+    global_critic_opt: optax.OptState
+    local_critics: Params
+    """[N] local critics Q_l,i."""
+    target_local_critics: Params
+    local_critic_opt: optax.OptState
 
 
-def actor_step(spec: AlgoSpec, learner: Learner, batch: Transition, key: jax.Array):
-    """Local critics on r_l,i (plain DDPG targets), then the actors, on a uniform minibatch."""
-    weights = jax.numpy.ones_like(batch.reward_global)
-    learner, _, local_loss = update_agent_critics(spec, learner, batch, batch.reward_local, weights, key)
-    learner, loss = update_actors(spec, learner, batch)
-    return learner, {"actor_loss": loss, "local_critic_loss": local_loss}
+def init(spec: AlgoSpec, key: jax.Array) -> Learner:
+    """Fresh networks (SPEC §2 initialisation): targets are copies, target critics' outputs redrawn."""
+    k_actor, k_global, k_global_target, k_local, k_local_target = jax.random.split(key, 5)
+    critic_tx = optimiser(spec.critic_lr, spec.grad_clip)
+    actors = init_actors(spec, k_actor)
+    global_critic = init_stacked(spec.critic_model, k_global, (spec.num_twins,), spec.central_input_dim)
+    local_critics = init_stacked(spec.critic_model, k_local, (spec.num_agents,), spec.local_input_dim)
+    return Learner(
+        actors=actors, target_actors=actors,
+        actor_opt=stacked_opt_init(optimiser(spec.actor_lr, spec.grad_clip), actors, 1),
+        global_critic=global_critic, target_global_critic=target_critic_init(k_global_target, global_critic),
+        global_critic_opt=stacked_opt_init(critic_tx, global_critic, 1),
+        local_critics=local_critics, target_local_critics=target_critic_init(k_local_target, local_critics),
+        local_critic_opt=stacked_opt_init(critic_tx, local_critics, 1),
+    )
+
+
+def apply_local(spec: AlgoSpec, local_critics: Params, inputs: jax.Array) -> jax.Array:
+    """local_critics: [N], inputs: [N, B, D] -> q: [N, B]."""
+    return jax.vmap(lambda p, x: critic_apply(spec.critic_model, p, x))(local_critics, inputs)
+
+
+def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, batch: Transition,
+                       weights: jax.Array, key: jax.Array):
+    """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
+    next_a = target_actions(spec, learner.target_actors, batch.next_obs, key)
+    next_q = apply_twins(spec, learner.target_global_critic, central_inputs(spec, batch.next_obs, next_a, batch.goal))
+    y = td_target(batch.reward_global, batch.terminated, next_q.min(axis=0), spec.gamma)  # [B]
+    q = apply_twins(spec, global_critic, central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
+    delta = q - jax.lax.stop_gradient(y)
+    loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))
+    return loss, jnp.abs(delta).mean(axis=0)
+
+
+def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, batch: Transition) -> jax.Array:
+    """Σ_i MSE of the local critics: y_i = r_l,i + γ (1 − term) Q'_l,i(o'_i, π'_i(o'_i))."""
+    next_a = policy_actions(spec, learner.target_actors, batch.next_obs)
+    next_q = apply_local(spec, learner.target_local_critics, local_inputs(spec, batch.next_obs, next_a, batch.goal))
+    y = td_target(batch.reward_local.T, batch.terminated[None], next_q, spec.gamma)  # [N, B]
+    q = apply_local(spec, local_critics, local_inputs(spec, batch.obs, batch.actions, batch.goal))
+    return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(y)) ** 2, axis=-1))
+
+
+def actor_objectives(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition) -> tuple[jax.Array, jax.Array]:
+    """Per-agent mean over the batch of Q_g,1(s, a_1..π_i(o_i)..a_N) and of Q_l,i(o_i, π_i(o_i)): ([N], [N])."""
+    own = policy_actions(spec, actors, batch.obs)  # [B, N, A]
+    joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
+    q_global = jax.vmap(lambda a: critic_apply(spec.critic_model, first_twin(learner.global_critic),
+                                               central_inputs(spec, batch.obs, a, batch.goal)))(joint)  # [N, B]
+    q_local = apply_local(spec, learner.local_critics, local_inputs(spec, batch.obs, own, batch.goal))  # [N, B]
+    return q_global.mean(-1), q_local.mean(-1)
+
+
+def actor_loss(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition) -> jax.Array:
+    """−Σ_i (w Q_g,1 + Q_l,i): agent i's term depends on actor i only, so one gradient serves all (eq. 2, w = 1)."""
+    q_global, q_local = actor_objectives(spec, actors, learner, batch)
+    return -jnp.sum(spec.global_weight * q_global + q_local)
+
+
+def global_critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weights: jax.Array, key: jax.Array):
+    """One step of the global critic and its Polyak target -> (learner, |δ| [B], loss)."""
+    (loss, td_abs), grads = jax.value_and_grad(global_critic_loss, argnums=1, has_aux=True)(
+        spec, learner.global_critic, learner, batch, weights, key)
+    critic, opt = stacked_step(optimiser(spec.critic_lr, spec.grad_clip), grads, learner.global_critic_opt,
+                               learner.global_critic, 1)
+    learner = learner.replace(global_critic=critic, global_critic_opt=opt,
+                              target_global_critic=polyak(learner.target_global_critic, critic, spec.tau))
+    return learner, td_abs, loss
+
+
+def local_and_actor_step(spec: AlgoSpec, learner: Learner, batch: Transition):
+    """One step of the local critics, then of the actors, on one uniform minibatch; Polyak targets of both."""
+    local_loss, grads = jax.value_and_grad(local_critic_loss, argnums=1)(spec, learner.local_critics, learner, batch)
+    critics, opt = stacked_step(optimiser(spec.critic_lr, spec.grad_clip), grads, learner.local_critic_opt,
+                                learner.local_critics, 1)
+    learner = learner.replace(local_critics=critics, local_critic_opt=opt,
+                              target_local_critics=polyak(learner.target_local_critics, critics, spec.tau))
+    loss, grads = jax.value_and_grad(actor_loss, argnums=1)(spec, learner.actors, learner, batch)
+    actors, opt = stacked_step(optimiser(spec.actor_lr, spec.grad_clip), grads, learner.actor_opt, learner.actors, 1)
+    learner = learner.replace(actors=actors, actor_opt=opt, target_actors=polyak(learner.target_actors, actors, spec.tau))
+    return learner, {"local_critic_loss": local_loss, "actor_loss": loss}
+
+
+def train_phase(spec: AlgoSpec, replay: Replay, learner: Learner, buffer: ReplayState, key: jax.Array,
+                beta: jax.Array):
+    """One training phase: `spec.rounds` times, the round's global-critic steps (prioritised under
+    PER, priorities refreshed) then its local-critic + actor steps (uniform minibatches).
+
+    With the paper's 4 global and 2 local steps a round is 2 global steps then 1 local + actor
+    step: TD3's delayed policy update. Returns (learner, buffer, mean losses of the phase).
+    """
+    global_steps, local_steps = spec.critic_steps // spec.rounds, spec.actor_steps // spec.rounds
+
+    def global_once(carry, key):
+        learner, buffer = carry
+        k_sample, k_smooth = jax.random.split(key)
+        batch, slots, weights = replay.sample(buffer, k_sample, beta)
+        learner, td_abs, loss = global_critic_step(spec, learner, batch, weights, k_smooth)
+        return (learner, replay.update_priorities(buffer, slots, td_abs)), loss
+
+    def one_round(carry, key):
+        k_global, k_local = jax.random.split(key)
+        (learner, buffer), global_losses = jax.lax.scan(global_once, carry, jax.random.split(k_global, global_steps))
+
+        def local_once(learner, key):
+            return local_and_actor_step(spec, learner, sample_uniform(buffer, key, spec.batch_size).batch)
+
+        learner, losses = jax.lax.scan(local_once, learner, jax.random.split(k_local, local_steps))
+        return (learner, buffer), {"critic_loss": global_losses.mean(), **jax.tree.map(jnp.mean, losses)}
+
+    (learner, buffer), losses = jax.lax.scan(one_round, (learner, buffer), jax.random.split(key, spec.rounds))
+    return learner, buffer, jax.tree.map(jnp.mean, losses)

@@ -2,15 +2,24 @@
 
 `make(scenario, **overrides)` builds one scenario, `make_multi([...])` samples a scenario per
 episode; both return an `Env` whose `reset`/`step`/`step_autoreset` jit, vmap and scan.
+`parallel_env` (PettingZoo) is imported on first use, so `import demaddpg.envs` needs neither
+pettingzoo, gymnasium nor matplotlib.
 """
 
 from __future__ import annotations
 
 from demaddpg.envs.core import Done, Env, EnvState, Reward, entangled_reward, local_reward, observe
 from demaddpg.envs.factory import make, make_multi
-from demaddpg.envs.pettingzoo_env import parallel_env
 from demaddpg.envs.rollout import evaluate_policy
 from demaddpg.envs.scenarios import DEFAULTS, SCENARIOS, ScenarioParams, scenario_params
+
+
+def __getattr__(name: str):
+    if name == "parallel_env":
+        from demaddpg.envs.pettingzoo_env import parallel_env
+
+        return parallel_env
+    raise AttributeError(f"module 'demaddpg.envs' has no attribute {name!r}")
 
 
 __all__ = [

@@ -144,7 +144,7 @@ class EscortParallelEnv(ParallelEnv):
             return None
         if self._state is None:
             raise RuntimeError("call reset() before render()")
-        from demaddpg.render import Renderer
+        from demaddpg.envs.render import Renderer
 
         if self._renderer is None:
             self._renderer = Renderer(self.env.params)

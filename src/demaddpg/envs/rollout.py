@@ -5,7 +5,6 @@ Shape legend: E parallel episodes, T = `max_steps`, N guards.
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -26,10 +25,10 @@ class EpisodeStats(NamedTuple):
 
 
 def episode(env: Env, policy: Policy, key: jax.Array):
-    """One full episode of `policy` from `env.reset`: `(states, rewards, infos)`.
+    """One full episode of `policy` from `env.reset`: `(states, rewards, infos, dones)`.
 
-    `states` holds the T + 1 states (the reset one first) stacked on a leading axis; `rewards`
-    and `infos` the T steps'. Pure: jit and vmap it.
+    `states` holds the T + 1 states (the reset one first) stacked on a leading axis; `rewards`,
+    `infos` and `dones` the T steps'. Pure: jit and vmap it.
     """
     key_reset, key_steps = jax.random.split(key)
     obs, state = env.reset(key_reset)
@@ -38,27 +37,36 @@ def episode(env: Env, policy: Policy, key: jax.Array):
         obs, state = carry
         key_act, key_env = jax.random.split(step_key)
         actions = policy(key_act, env, state, obs)
-        obs, next_state, reward, _, info = env.step(key_env, state, actions)
-        return (obs, next_state), (next_state, reward, info)
+        obs, next_state, reward, done, info = env.step(key_env, state, actions)
+        return (obs, next_state), (next_state, reward, info, done)
 
-    _, (states, rewards, infos) = jax.lax.scan(one_step, (obs, state), jax.random.split(key_steps, env.max_steps))
+    _, (states, rewards, infos, dones) = jax.lax.scan(one_step, (obs, state), jax.random.split(key_steps, env.max_steps))
     states = jax.tree.map(lambda first, rest: jnp.concatenate([first[None], rest]), state, states)
-    return states, rewards, infos
+    return states, rewards, infos, dones
 
 
-@partial(jax.jit, static_argnums=(0, 1, 3))
-def _evaluate(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -> EpisodeStats:
+def episode_stats(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -> EpisodeStats:
+    """`num_episodes` episodes of `policy` (episode e from `split(key, E)[e]`), vmapped, not jitted:
+    call it inside jit (it closes over learned parameters there). Steps after a termination
+    are not counted."""
+
     def stats(episode_key):
-        _, rewards, infos = episode(env, policy, episode_key)
+        _, rewards, infos, dones = episode(env, policy, episode_key)
+        ended_before = jnp.cumsum(dones.terminated) - dones.terminated  # terminations before step t
+        alive = (ended_before == 0).astype(jnp.float32)
+        steps = jnp.sum(alive)
         return EpisodeStats(
-            global_return=jnp.sum(rewards.global_),
-            local_return=jnp.sum(rewards.local),
-            residual_threat=jnp.mean(infos["residual_threat"]),
-            unprotected_threat=jnp.mean(infos["total_threat"]),
-            guards_in_band=jnp.mean(infos["guards_in_band"]),
+            global_return=jnp.sum(alive * rewards.global_),
+            local_return=jnp.sum(alive[:, None] * rewards.local),
+            residual_threat=jnp.sum(alive * infos["residual_threat"]) / steps,
+            unprotected_threat=jnp.sum(alive * infos["total_threat"]) / steps,
+            guards_in_band=jnp.sum(alive * infos["guards_in_band"]) / steps,
         )
 
     return jax.vmap(stats)(jax.random.split(key, num_episodes))
+
+
+_evaluate = jax.jit(episode_stats, static_argnums=(0, 1, 3))
 
 
 def evaluate_policy(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -> EpisodeStats:

@@ -8,14 +8,17 @@ scenario and validates everything before any compilation happens.
 from __future__ import annotations
 
 import ast
+import warnings
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
+from demaddpg.algos import ALGORITHMS
 from demaddpg.envs import SCENARIOS
 
-ALGOS = ("ddpg", "maddpg", "matd3", "de_maddpg")
+ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
+SCHEDULES = ("per-episode", "interval")
 
 PIE_EPISODES = 10_000
 """Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
@@ -35,6 +38,10 @@ class TrainConfig:
     """Every critic also reads the one-hot scenario goal vector (MAUPG = maddpg+uvfa, DE-MAUPG = de_maddpg+uvfa)."""
     scenario: str = "shopping_mall"
     """Scenario trained on (random_landmarks, shopping_mall, street, pie_in_the_face)."""
+    env: str = ""
+    """Train on an own PettingZoo ParallelEnv instead: `package.module:factory`, a function of no arguments returning a fresh env."""
+    episode_steps: int | None = None
+    """Own env (--env): its episode length limit (steps); default 25."""
     scenarios: str = ""
     """Comma-separated scenarios for multi-scenario training (one drawn per episode); overrides --scenario when set."""
     preset: str = "default"
@@ -69,14 +76,22 @@ class TrainConfig:
     """TD3 target-policy smoothing: standard deviation of the noise on target actions."""
     target_noise_clip: float = 0.5
     """TD3 target-policy smoothing: the noise is clipped to [-clip, clip]."""
+    schedule: Literal["per-episode", "interval"] = "per-episode"
+    """Reading of the paper's "steps per train Q_g 4 / Q_l 2": per-episode = update counts per train_every steps (SPEC §2); interval = one update every global_interval / local_interval env steps (MADDPG code lineage)."""
     train_every: int = 25
-    """Environment steps (of every parallel env) between two training phases."""
+    """per-episode schedule: environment steps (of every parallel env) between two training phases."""
     global_updates: int = 4
-    """de_maddpg: global-critic steps per training phase (times E)."""
+    """per-episode schedule, de_maddpg: global-critic steps per training phase (times E)."""
     local_updates: int = 2
-    """de_maddpg: local-critic + actor steps per training phase (times E); must divide global_updates."""
+    """per-episode schedule, de_maddpg: local-critic + actor steps per training phase (times E)."""
     baseline_updates: int = 2
-    """Single-critic baselines: actor steps per training phase (times E); critic steps are this times the policy delay."""
+    """per-episode schedule, single-critic baselines: actor steps per training phase (times E); critic steps are this times the policy delay."""
+    global_interval: int = 4
+    """interval schedule, de_maddpg: environment steps between two global-critic steps (per env)."""
+    local_interval: int = 2
+    """interval schedule: environment steps between two actor steps (de_maddpg: local critics + actors; baselines: actor, after policy_delay critic steps) (per env)."""
+    global_weight: float = 1.0
+    """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (the paper: 1)."""
     policy_delay: int = 2
     """Critic steps per actor step of matd3 and of baselines with --td3 (TD3's delayed policy update)."""
     per_alpha: float = 0.6
@@ -90,7 +105,7 @@ class TrainConfig:
     learning_starts: int | None = None
     """Transitions (per seed) collected with uniform random actions before learning; default batch_size * max_steps."""
     eval_every: int = 400
-    """Episodes between two periodic deterministic evaluations (one jitted chunk of training each)."""
+    """Episodes between two periodic deterministic evaluations (one chunk of training each; rounded to whole training phases)."""
     eval_episodes: int = 100
     """Episodes per seed of each periodic evaluation."""
     final_eval_episodes: int = 1000
@@ -124,6 +139,8 @@ class TrainConfig:
 
     @property
     def scenario_label(self) -> str:
+        if self.env:
+            return self.env.rsplit(":", 1)[-1]
         return "+".join(self.scenario_list)
 
     def env_kwargs(self) -> dict:
@@ -155,7 +172,7 @@ PRESETS: dict[str, TrainConfig] = {
 
 
 def make_env(config: TrainConfig, scenario: str | None = None):
-    """The environment of `config` (or of another `scenario` with the same overrides)."""
+    """The JAX environment of `config` (or of another `scenario` with the same overrides)."""
     from demaddpg.envs import make, make_multi
 
     kwargs = config.env_kwargs()
@@ -165,53 +182,67 @@ def make_env(config: TrainConfig, scenario: str | None = None):
     return make(names[0], **kwargs) if len(names) == 1 else make_multi(list(names), **kwargs)
 
 
+BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa")
+"""TrainConfig fields that only mean something for the built-in scenarios."""
+DEFAULT_EPISODE_STEPS = 25
+
+
 def resolve(config: TrainConfig) -> TrainConfig:
-    """Fill scenario-dependent defaults and check every option (raises ValueError, before compiling)."""
+    """Fill the defaults that depend on the scenario and check every option (ValueError, before compiling)."""
     if config.algo not in ALGOS:
         raise ValueError(f"unknown algorithm {config.algo!r}; valid algorithms: {', '.join(ALGOS)}")
+    if config.preset not in PRESETS:
+        raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
+    if config.schedule not in SCHEDULES:
+        raise ValueError(f"unknown schedule {config.schedule!r}; valid schedules: {', '.join(SCHEDULES)}")
+    if config.env:
+        default = TrainConfig()
+        used = [name for name in BUILT_IN_ONLY if getattr(config, name) != getattr(default, name)]
+        if used:
+            raise ValueError(f"options {used} only apply to the built-in scenarios, not to an own environment (--env)")
+        steps = DEFAULT_EPISODE_STEPS if config.episode_steps is None else config.episode_steps
+        return resolve_budget(dataclasses.replace(config, episode_steps=steps), steps)
+    if config.episode_steps is not None:
+        raise ValueError("--episode-steps applies to an own environment (--env) only; the scenarios last max_steps")
     for name in config.scenario_list:
         if name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
     if not config.scenario_list:
         raise ValueError(f"no scenario given; valid scenarios: {', '.join(SCENARIOS)}")
-    if config.preset not in PRESETS:
-        raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
     env = make_env(config)  # validates the environment overrides
     if config.episodes is None and config.scenario_list == ("pie_in_the_face",):
         config = dataclasses.replace(config, episodes=PIE_EPISODES)
-    return resolve_schedule(config, env.max_steps)
+    return resolve_budget(config, env.max_steps)
 
 
-def resolve_schedule(config: TrainConfig, max_steps: int) -> TrainConfig:
-    """Fill the budget defaults and check the schedule for episodes of `max_steps` steps (ValueError).
-
-    Shared by the built-in scenarios (`resolve`) and own PettingZoo environments, whose episode
-    length the caller states.
-    """
+def resolve_budget(config: TrainConfig, max_steps: int) -> TrainConfig:
+    """Fill the budget defaults and check the options for episodes of `max_steps` steps (ValueError)."""
     if max_steps < 1:
-        raise ValueError(f"episodes must last at least one step, got max_steps={max_steps}")
+        raise ValueError(f"episodes must last at least one step, got {max_steps}")
     episodes = 20_000 if config.episodes is None else config.episodes
-    learning_starts = config.batch_size * max_steps if config.learning_starts is None else config.learning_starts
+    learning_starts = config.learning_starts
+    if learning_starts is None:
+        learning_starts = config.batch_size * max_steps
+        if learning_starts >= episodes * max_steps:
+            # A short run would spend its whole budget acting at random: act at random for a tenth of it.
+            learning_starts = max(config.batch_size, episodes * max_steps // 10)
+            warnings.warn(f"the default learning_starts (batch_size * max_steps = {config.batch_size * max_steps}) "
+                          f"covers the whole run of {episodes * max_steps} transitions; shortened to "
+                          f"{learning_starts} (a tenth of the run, at least one batch)", stacklevel=2)
     config = dataclasses.replace(config, episodes=episodes, learning_starts=learning_starts)
 
     def need(ok: bool, msg: str):
         if not ok:
             raise ValueError(msg)
 
-    for name in ("seeds", "num_envs", "batch_size", "train_every", "global_updates", "local_updates",
-                 "baseline_updates", "policy_delay", "eval_every", "eval_episodes", "final_eval_episodes"):
+    for name in ("episodes", "seeds", "num_envs", "batch_size", "train_every", "global_updates", "local_updates",
+                 "baseline_updates", "policy_delay", "global_interval", "local_interval", "eval_every",
+                 "eval_episodes", "final_eval_episodes"):
         need(getattr(config, name) >= 1, f"{name} must be >= 1, got {getattr(config, name)}")
-    need(config.global_updates % config.local_updates == 0,
-         f"local_updates ({config.local_updates}) must divide global_updates ({config.global_updates})")
     need(0.0 < config.tau <= 1.0, f"tau must be in (0, 1], got {config.tau}")
     need(0.0 <= config.gamma <= 1.0, f"gamma must be in [0, 1], got {config.gamma}")
+    need(config.global_weight >= 0.0, f"global_weight must be >= 0, got {config.global_weight}")
     need(len(config.hidden) >= 1 and min(config.hidden) >= 1, f"hidden must be positive widths, got {config.hidden}")
-    segment = config.num_envs * config.train_every
-    need(config.eval_every * max_steps % segment == 0,
-         f"eval_every * max_steps ({config.eval_every} * {max_steps}) must be a multiple of "
-         f"num_envs * train_every ({config.num_envs} * {config.train_every}) so every chunk holds whole training phases")
-    need(config.episodes % config.eval_every == 0,
-         f"episodes ({config.episodes}) must be a multiple of eval_every ({config.eval_every})")
     total = config.episodes * max_steps
     need(min(config.buffer_size, total) >= config.batch_size,
          f"replay capacity min(buffer_size, episodes * max_steps) = {min(config.buffer_size, total)} "

@@ -18,7 +18,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from demaddpg.envs import make, threat
+from demaddpg.envs import threat
+from demaddpg.envs.factory import make
 from demaddpg.envs.core import EnvState
 from demaddpg.envs.heuristics import POLICIES, policy_fn
 from demaddpg.envs.physics import safe_norm
@@ -39,6 +40,29 @@ COLOURS = {
 
 
 _episode = jax.jit(episode, static_argnums=(0, 1))
+MARGIN = 0.05
+"""Air between the outermost body and the frame's edge."""
+
+
+def scene_extent(p: ScenarioParams) -> float:
+    """Half-width of a frame holding the arena, the fixed landmarks and the guards' start circle."""
+    half = 1.0
+    if p.landmarks is not None:
+        half = max(half, float(np.abs(np.asarray(p.landmarks)).max()) + p.landmark_size)
+    if p.vip_start is not None:
+        half = max(half, float(np.abs(np.asarray(p.vip_start)).max()) + p.guard_start_radius + p.guard_size)
+    if p.bystander_start is not None:
+        half = max(half, float(np.abs(np.asarray(p.bystander_start)).max()) + p.bystander_size)
+    return half + MARGIN
+
+
+def states_extent(p: ScenarioParams, states: list[EnvState]) -> float:
+    """Half-width of a frame holding every body of `states` (and the scene), so nothing is cut off."""
+    largest = max(p.guard_size, p.vip_size, p.bystander_size, p.landmark_size)
+    reach = max(float(np.abs(np.concatenate([np.asarray(getattr(s, f)).reshape(-1, 2) for f in
+                                             ("vip_pos", "guard_pos", "bystander_pos", "landmarks")])).max())
+                for s in states)
+    return max(scene_extent(p), reach + largest + MARGIN)
 
 
 class Renderer:
@@ -47,7 +71,7 @@ class Renderer:
     The figure is drawn by an Agg canvas of its own, not through pyplot, so rendering works
     headless and leaves the user's matplotlib backend alone."""
 
-    def __init__(self, params: ScenarioParams, size: int = 400):
+    def __init__(self, params: ScenarioParams, size: int = 400, extent: float | None = None):
         if size < 64:
             raise ValueError(f"size must be at least 64 pixels, got {size}")
         self.params = params
@@ -56,8 +80,9 @@ class Renderer:
         self.figure = Figure(figsize=(size / dpi, size / dpi), dpi=dpi)
         self.canvas = FigureCanvasAgg(self.figure)
         ax = self.figure.add_axes((0.0, 0.0, 1.0, 0.93))
-        ax.set_xlim(-1.05, 1.05)
-        ax.set_ylim(-1.05, 1.05)
+        half = scene_extent(params) if extent is None else extent
+        ax.set_xlim(-half, half)
+        ax.set_ylim(-half, half)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
@@ -115,9 +140,11 @@ class Renderer:
         self.figure.clear()
 
 
-def episode_states(env, policy_name: str, key: jax.Array) -> list[EnvState]:
-    """The `max_steps + 1` states of one episode of a scripted policy, reset state first."""
-    states, _, _ = _episode(env, policy_fn(policy_name), key)
+def episode_states(env, policy, key: jax.Array) -> list[EnvState]:
+    """The `max_steps + 1` states of one episode of `policy` (a scripted policy's name, or a
+    `Policy` function), reset state first."""
+    policy = policy_fn(policy) if isinstance(policy, str) else policy
+    states, _, _, _ = _episode(env, policy, key)
     return [jax.tree.map(lambda x, t=t: x[t], states) for t in range(env.max_steps + 1)]
 
 
@@ -144,37 +171,42 @@ def render(
     size: int = 400,
     fps: int = 10,
     occlusion: str = "center",
+    env=None,
+    policy_function=None,
 ) -> Path:
-    """Animate episodes of a scripted policy to a GIF (or MP4): VIP, guards, bystanders (attacker
-    distinct), goal, landmarks, threat radius, blocked / unblocked lines of sight, step and threat.
+    """Animate episodes to a GIF (or MP4): VIP, guards, bystanders (attacker distinct), goal,
+    landmarks, threat radius, blocked / unblocked lines of sight, step and threat. The frame holds
+    every body of every frame.
 
     Args:
         scenario: One of random_landmarks, shopping_mall, street, pie_in_the_face.
-        policy: Scripted policy: noop, random or greedy.
+        policy: Scripted policy: noop, random or greedy (a label when `policy_function` is given).
         episodes: Number of consecutive episodes in the animation (max_steps + 1 frames each).
         out: Output file, .gif or .mp4.
         seed: Episode e uses the key split(key(seed), episodes)[e].
         size: Frame width and height in pixels.
         fps: Frames per second.
         occlusion: Line-of-sight rule: center or body.
+        env: An environment to use instead of `make(scenario, occlusion=occlusion)` (a trained run's).
+        policy_function: A `Policy` to animate instead of the scripted `policy` (a learned one).
     """
-    if scenario not in SCENARIOS:
+    if env is None and scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
-    if policy not in POLICIES:
+    if policy_function is None and policy not in POLICIES:
         raise ValueError(f"unknown policy {policy!r}; valid policies: {', '.join(POLICIES)}")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     out = Path(out)
     if out.suffix not in (".gif", ".mp4"):
         raise ValueError(f"unknown animation format {out.suffix!r} of {out}; valid: .gif, .mp4")
-    env = make(scenario, occlusion=occlusion)
-    renderer = Renderer(env.params, size=size)
+    env = make(scenario, occlusion=occlusion) if env is None else env
+    chosen = policy_fn(policy) if policy_function is None else policy_function
+    states = [state for key in jax.random.split(jax.random.key(seed), episodes) for state in episode_states(env, chosen, key)]
+    renderer = Renderer(env.params, size=size, extent=states_extent(env.params, states))
     try:
-        frames = [renderer.draw(state)
-                  for key in jax.random.split(jax.random.key(seed), episodes)
-                  for state in episode_states(env, policy, key)]
+        frames = [renderer.draw(state) for state in states]
     finally:
         renderer.close()
     write_animation(frames, out, fps)
-    print(f"wrote {out}: {len(frames)} frames of {size}x{size} px ({scenario}, policy {policy})")
+    print(f"wrote {out}: {len(frames)} frames of {size}x{size} px ({env.params.name}, policy {policy})")
     return out

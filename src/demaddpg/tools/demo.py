@@ -16,7 +16,7 @@ from demaddpg.envs import make
 from demaddpg.envs.heuristics import POLICIES, policy_fn
 from demaddpg.envs.rollout import evaluate_policy
 from demaddpg.envs.scenarios import SCENARIOS
-from demaddpg.render import render
+from demaddpg.envs.render import render
 
 T_975 = 1.959964
 """Normal 97.5% quantile: with hundreds of episodes Student's t is indistinguishable from it."""

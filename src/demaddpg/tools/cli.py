@@ -8,9 +8,9 @@ from typing import Annotated, Union
 
 import tyro
 
-from demaddpg.bench import EnvBench, run_env_bench
-from demaddpg.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
-from demaddpg.config import PRESETS, TrainConfig
+from demaddpg.tools.bench import EnvBench, run_env_bench
+from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
+from demaddpg.training.config import PRESETS, TrainConfig
 
 
 def _preset_from_args(args: list[str]) -> TrainConfig:
@@ -49,7 +49,7 @@ def _given_fields(args: list[str]) -> set[str]:
 
 def _check_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) -> None:
     """SystemExit if the command line asks a resumed run for anything other than what it was trained with."""
-    from demaddpg.train import read_config
+    from demaddpg.training.rundir import read_config
 
     saved = read_config(run_dir)
     clashes = [f"--{name.replace('_', '-')}: the run has {getattr(saved, name)!r}, the command line asks for "
@@ -66,7 +66,7 @@ def _train_command(default: TrainConfig, args: list[str]):
         resume: str | None = None,
         max_chunks: int | None = None,
     ) -> None:
-        """Train an algorithm on a scenario (seeds vmapped) and write its run directory.
+        """Train an algorithm on a scenario, or on an own PettingZoo env (--env), and write its run directory.
 
         A checkpoint of the complete training state is written after every chunk (eval_every
         episodes); `demaddpg train --resume RUN_DIR` continues an interrupted run from it with the
@@ -76,12 +76,12 @@ def _train_command(default: TrainConfig, args: list[str]):
             resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress). A finished run (final_eval.json present) is left as it is.
             max_chunks: Stop after this many chunks (of eval_every episodes) in this invocation, leaving a checkpoint to continue with --resume.
         """
-        from demaddpg.config import resolve
-        from demaddpg.train import is_finished, resume_run, train_run
+        from demaddpg.training.loop import resume_run, train_run
+        from demaddpg.training.rundir import is_finished
 
         try:
             if resume is None:
-                print(train_run(resolve(config), max_chunks=max_chunks))
+                print(train_run(config, max_chunks=max_chunks))
                 return
             given = _given_fields(args)
             _check_resume_options(resume, config, given)
@@ -89,14 +89,15 @@ def _train_command(default: TrainConfig, args: list[str]):
                 print(f"{resume} is already finished (final_eval.json exists); nothing to resume")
                 return
             progress = config.progress if "progress" in given else None
-            print(resume_run(resume, max_chunks=max_chunks, progress=progress))
+            print(resume_run(resume, max_chunks=max_chunks, progress_bar=progress))
         except ValueError as error:
             raise SystemExit(f"error: {error}")
 
     return train
 
 
-def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario: str | None = None, seed: int = 0) -> None:
+def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario: str | None = None, seed: int = 0,
+             baselines: bool = False, json: bool = False) -> None:
     """Evaluate a run's deterministic policies on held-out keys (mean ± 95% CI over seeds).
 
     Args:
@@ -104,13 +105,18 @@ def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario:
         episodes: Episodes per seed.
         scenario: Evaluate on this scenario instead of the one trained on.
         seed: Selects the held-out evaluation keys.
+        baselines: Also play noop, random and greedy on the same episode keys, with paired differences (learned − baseline) and their 95% CI.
+        json: Print one JSON object instead of the table.
     """
-    from demaddpg.evaluate import evaluate_run, format_result
+    import json as json_module
+
+    from demaddpg.training.evaluation import evaluate_run, format_result
 
     try:
-        print(format_result(evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed)))
+        result = evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed, baselines=baselines)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
+    print(json_module.dumps(result) if json else format_result(result))
 
 
 def bench(
@@ -154,6 +160,8 @@ def demo(
 def render(
     scenario: str = "random_landmarks",
     policy: str = "greedy",
+    run: str | None = None,
+    seed_index: int = 0,
     episodes: int = 1,
     out: str = "demo/episode.gif",
     seed: int = 0,
@@ -161,25 +169,50 @@ def render(
     fps: int = 10,
     occlusion: str = "center",
 ) -> None:
-    """Animate episodes of a scripted policy to a GIF (or MP4).
+    """Animate episodes of a trained run's policy (--run) or of a scripted one (--policy) to a GIF (or MP4).
 
     Args:
-        scenario: random_landmarks, shopping_mall, street or pie_in_the_face.
-        policy: Scripted policy: noop, random or greedy.
+        scenario: random_landmarks, shopping_mall, street or pie_in_the_face (ignored with --run: the run's own env).
+        policy: Scripted policy: noop, random or greedy (ignored with --run).
+        run: Run directory of `demaddpg train` whose learned policy is animated.
+        seed_index: Which of the run's seeds (0-based).
         episodes: Consecutive episodes in the animation (max_steps + 1 frames each).
         out: Output file, .gif or .mp4.
         seed: Seed of the episode keys.
         size: Frame width and height in pixels.
         fps: Frames per second.
-        occlusion: Line-of-sight rule: center or body.
+        occlusion: Line-of-sight rule: center or body (ignored with --run).
     """
-    from demaddpg.render import render as run_render
+    from demaddpg.envs.render import render as run_render
 
     try:
-        run_render(scenario=scenario, policy=policy, episodes=episodes, out=out, seed=seed, size=size, fps=fps,
-                   occlusion=occlusion)
+        if run is None:
+            run_render(scenario=scenario, policy=policy, episodes=episodes, out=out, seed=seed, size=size, fps=fps,
+                       occlusion=occlusion)
+            return
+        env, policy_function, label = learned_policy_of_run(run, seed_index)
+        run_render(policy=label, episodes=episodes, out=out, seed=seed, size=size, fps=fps, env=env,
+                   policy_function=policy_function)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
+
+
+def learned_policy_of_run(run_dir: str, seed_index: int = 0):
+    """(env, Policy, label) of seed `seed_index` of a finished run on the built-in scenarios."""
+    import jax
+
+    from demaddpg.training.collectors import learned_policy
+    from demaddpg.training.config import make_env
+    from demaddpg.training.loop import load_run_learner
+
+    trainer, learner = load_run_learner(run_dir)
+    config = trainer.config
+    if config.env:
+        raise ValueError(f"{run_dir} trained on an own env ({config.env}); render it with that env's own render()")
+    if not 0 <= seed_index < config.seeds:
+        raise ValueError(f"seed_index must be in [0, {config.seeds}), got {seed_index}")
+    actors = jax.tree.map(lambda x: x[seed_index], learner.actors)
+    return make_env(config), learned_policy(trainer.spec, actors), f"{config.algo_label} seed {seed_index}"
 
 
 def main(args: list[str] | None = None) -> None:

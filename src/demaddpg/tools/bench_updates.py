@@ -15,11 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from demaddpg.algos.buffer import Transition, buffer_add, buffer_init
-from demaddpg.algos.common import init_learner
+from demaddpg.algos import algorithm
+from demaddpg.algos.replay import Transition
 from demaddpg.algos.sumtree import sumtree_init, sumtree_sample, sumtree_set
-from demaddpg.algos.update import algo_spec, update_phase
-from demaddpg.config import TrainConfig, make_env, resolve
+from demaddpg.training.collectors import make_replay
+from demaddpg.training.config import TrainConfig, make_env, resolve
+from demaddpg.training.schedule import algo_spec, make_plan
 
 VARIANTS = ("ddpg", "maddpg", "matd3", "de_maddpg", "de_maddpg+td3", "de_maddpg+per", "de_maddpg+td3+per")
 
@@ -74,14 +75,15 @@ def bench_updates(args: UpdatesBench) -> list[dict]:
     rows = []
     for variant in args.variants.split(","):
         config = resolve(dataclasses.replace(parse_variant(variant), scenario=args.scenario, batch_size=args.batch_size,
-                                             episodes=400 * (args.capacity // (25 * 400) + 1), eval_every=400,
-                                             learning_starts=args.batch_size))
+                                             num_envs=1, episodes=args.capacity // 25 + 1, learning_starts=args.batch_size))
         env = make_env(config)
-        spec = algo_spec(config, env)
+        plan = make_plan(config, env.max_steps)
+        spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
+        algo, replay = algorithm(config.algo), make_replay(config, spec, args.capacity)
         data = random_transitions(jax.random.key(0), args.capacity, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
-        buffer = buffer_add(buffer_init(jax.tree.map(lambda x: x[0], data), args.capacity, spec.per), data)
-        learner = jax.jit(init_learner, static_argnums=0)(spec, jax.random.key(1))
-        phase = jax.jit(lambda l, b, k: update_phase(spec, l, b, k, jnp.float32(0.4), 1), donate_argnums=(0, 1))
+        buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], data)), data)
+        learner = jax.jit(lambda k: algo.init(spec, k))(jax.random.key(1))
+        phase = jax.jit(lambda l, b, k: algo.train_phase(spec, replay, l, b, k, jnp.float32(0.4)), donate_argnums=(0, 1))
         start = time.perf_counter()
         learner, buffer, _ = jax.block_until_ready(phase(learner, buffer, jax.random.key(2)))
         compile_s = time.perf_counter() - start

@@ -1,0 +1,3 @@
+from demaddpg.tools.cli import main
+
+main()

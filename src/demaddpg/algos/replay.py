@@ -1,0 +1,178 @@
+"""Replay buffers as a frozen dataclass of pure functions (after Flashbax): `init`, `add`,
+`sample`, `update_priorities`.
+
+Storage is a flat ring of `Transition` arrays with leading axis `[C]`. `uniform_replay` samples
+uniformly and returns unit importance weights (its `update_priorities` leaves the state as it
+is); `prioritised_replay` keeps a sum-tree whose leaf i is slot i (Schaul et al. 2016,
+proportional PER): new transitions enter at the running maximum priority, P(j) = p_j / Σ p,
+importance weights w_j = (n P(j))^-β normalised by the batch maximum, priorities p = (|δ| + ε)^α.
+Algorithms call the four functions and never branch on which buffer they were given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from demaddpg.algos.sumtree import SumTree, sumtree_init, sumtree_sample, sumtree_set, sumtree_total
+
+
+@struct.dataclass
+class Transition:
+    """One step of all agents (leading batch axes `[...]` in front of each shape)."""
+
+    obs: jax.Array
+    """[..., N, O]"""
+    actions: jax.Array
+    """[..., N, A]"""
+    reward_global: jax.Array
+    """[...]: team reward r_g."""
+    reward_local: jax.Array
+    """[..., N]: local rewards r_l,i."""
+    reward_total: jax.Array
+    """[..., N]: entangled rewards α r_g + (1 − α) r_l,i."""
+    next_obs: jax.Array
+    """[..., N, O]: observation reached (before any automatic reset)."""
+    terminated: jax.Array
+    """[...] float32: 1 when s' is terminal (no bootstrap); truncation stays 0."""
+    goal: jax.Array
+    """[..., G]: one-hot scenario goal (UVFA)."""
+
+
+def example_transition(num_agents: int, obs_dim: int, action_dim: int, goal_dim: int) -> Transition:
+    """An all-zero unbatched transition: the shapes a buffer is allocated for."""
+    n, o, a = num_agents, obs_dim, action_dim
+    return Transition(
+        obs=jnp.zeros((n, o)), actions=jnp.zeros((n, a)), reward_global=jnp.zeros(()), reward_local=jnp.zeros((n,)),
+        reward_total=jnp.zeros((n,)), next_obs=jnp.zeros((n, o)), terminated=jnp.zeros(()), goal=jnp.zeros((goal_dim,)),
+    )
+
+
+@struct.dataclass
+class ReplayState:
+    data: Transition
+    """Transitions with leading axis [C]."""
+    position: jax.Array
+    """[] int32: next slot to write."""
+    size: jax.Array
+    """[] int32: number of filled slots."""
+    priorities: SumTree | None
+    """Sum-tree over slots (prioritised replay), or None (uniform)."""
+    max_priority: jax.Array
+    """[] float32: largest priority p^α seen; new transitions enter with it."""
+
+    @property
+    def capacity(self) -> int:
+        return self.data.reward_global.shape[0]
+
+
+class Sample(NamedTuple):
+    batch: Transition
+    """[B] transitions."""
+    slots: jax.Array
+    """[B] int32 buffer slots they came from."""
+    weights: jax.Array
+    """[B] importance weights (ones for uniform sampling)."""
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A replay buffer's pure functions; build one with `uniform_replay` or `prioritised_replay`."""
+
+    init: Callable[[Transition], ReplayState]
+    """`init(example)`: an empty buffer shaped like the unbatched `example`."""
+    add: Callable[[ReplayState, Transition], ReplayState]
+    """`add(state, batch [T])`: append, overwriting the oldest slots."""
+    sample: Callable[[ReplayState, jax.Array, jax.Array], Sample]
+    """`sample(state, key, beta)`: a minibatch of the buffer's batch size (beta: PER's IS exponent)."""
+    update_priorities: Callable[[ReplayState, jax.Array, jax.Array], ReplayState]
+    """`update_priorities(state, slots [B], td_abs [B])`: new priorities from |TD error|."""
+
+
+def _init(capacity: int, prioritised: bool, example: Transition) -> ReplayState:
+    data = jax.tree.map(lambda x: jnp.zeros((capacity,) + x.shape, x.dtype), example)
+    return ReplayState(
+        data=data,
+        position=jnp.zeros((), jnp.int32),
+        size=jnp.zeros((), jnp.int32),
+        priorities=sumtree_init(capacity) if prioritised else None,
+        max_priority=jnp.ones((), jnp.float32),
+    )
+
+
+def add(state: ReplayState, batch: Transition) -> ReplayState:
+    """Append `batch` (leading axis [T], T <= capacity), overwriting the oldest slots; new slots
+    of a prioritised buffer enter at the running maximum priority."""
+    count = batch.reward_global.shape[0]
+    if count > state.capacity:
+        raise ValueError(f"cannot add {count} transitions at once to a buffer of capacity {state.capacity}")
+    slots = (state.position + jnp.arange(count)) % state.capacity
+    data = jax.tree.map(lambda store, x: store.at[slots].set(x), state.data, batch)
+    priorities = state.priorities
+    if priorities is not None:
+        priorities = sumtree_set(priorities, slots, jnp.full((count,), state.max_priority))
+    return state.replace(
+        data=data,
+        position=(state.position + count) % state.capacity,
+        size=jnp.minimum(state.size + count, state.capacity),
+        priorities=priorities,
+    )
+
+
+def sample_uniform(state: ReplayState, key: jax.Array, batch_size: int) -> Sample:
+    """Uniform minibatch (with replacement) from the filled slots, unit weights."""
+    slots = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
+    return Sample(jax.tree.map(lambda x: x[slots], state.data), slots, jnp.ones((batch_size,), jnp.float32))
+
+
+def importance_weights(probabilities: jax.Array, size: jax.Array, beta: jax.Array) -> jax.Array:
+    """PER importance weights w_j = (n P(j))^-β / max_k w_k over the batch. probabilities: [B]."""
+    w = (size * probabilities) ** (-beta)
+    return w / jnp.max(w)
+
+
+def sample_prioritised(state: ReplayState, key: jax.Array, batch_size: int, beta: jax.Array) -> Sample:
+    """Minibatch with P(j) ∝ p_j (stratified over the sum-tree) and its importance weights."""
+    tree = state.priorities
+    slots = jnp.minimum(sumtree_sample(tree, key, batch_size), jnp.maximum(state.size - 1, 0))
+    probabilities = tree.nodes[slots + tree.num_leaves] / sumtree_total(tree)
+    weights = importance_weights(probabilities, state.size.astype(jnp.float32), beta)
+    return Sample(jax.tree.map(lambda x: x[slots], state.data), slots, weights)
+
+
+def priority_of(td_abs: jax.Array, alpha: float, eps: float) -> jax.Array:
+    """Stored priority p^α with p = |δ| + ε."""
+    return (td_abs + eps) ** alpha
+
+
+def set_priorities(state: ReplayState, slots: jax.Array, td_abs: jax.Array, alpha: float, eps: float) -> ReplayState:
+    """Set the priorities of `slots: [B]` from their new |TD error| `td_abs: [B]`."""
+    p = priority_of(td_abs, alpha, eps)
+    return state.replace(
+        priorities=sumtree_set(state.priorities, slots, p),
+        max_priority=jnp.maximum(state.max_priority, jnp.max(p)),
+    )
+
+
+def uniform_replay(capacity: int, batch_size: int) -> Replay:
+    """Uniform sampling with replacement; priorities are ignored."""
+    return Replay(
+        init=lambda example: _init(capacity, False, example),
+        add=add,
+        sample=lambda state, key, beta: sample_uniform(state, key, batch_size),
+        update_priorities=lambda state, slots, td_abs: state,
+    )
+
+
+def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, eps: float = 1e-6) -> Replay:
+    """Proportional prioritised replay with importance weights."""
+    return Replay(
+        init=lambda example: _init(capacity, True, example),
+        add=add,
+        sample=lambda state, key, beta: sample_prioritised(state, key, batch_size, beta),
+        update_priorities=lambda state, slots, td_abs: set_priorities(state, slots, td_abs, alpha, eps),
+    )

@@ -1,0 +1,337 @@
+"""The two collectors and the one step they share.
+
+Both collectors build a `Trainer` (`jax_trainer`, `host_trainer`) whose chunks alternate
+*collect a segment* and `store_and_train` (append the segment to every seed's replay and, once
+learning has started, run one training phase), exploring with the same `explore`. Only
+collection differs:
+- the JAX collector steps the built-in envs (`step_autoreset`, vmapped over E envs and S seeds)
+  inside one jitted chunk;
+- the host collector steps S * E instances of an own PettingZoo `ParallelEnv` from Python and
+  calls the jitted `store_and_train` once per segment. Every chunk starts fresh episodes from
+  reset seeds derived from the run key and the chunk index, so a resumed run collects what an
+  uninterrupted one would (exactly, for envs that are deterministic given their reset seed);
+  the episode running at a chunk's end is cut there, its transitions stored as collected.
+
+Shape legend: S seeds, E envs per seed, N agents, O observation, A action, T segment steps.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from demaddpg.algos import algorithm, prioritised_replay, uniform_replay
+from demaddpg.algos.common import AlgoSpec, policy_actions
+from demaddpg.algos.replay import Replay, Transition, example_transition
+from demaddpg.envs.rollout import episode_stats
+from demaddpg.training import streams
+from demaddpg.training.config import TrainConfig, make_env
+from demaddpg.training.schedule import Plan, algo_spec, make_plan, per_beta
+from demaddpg.training.state import TrainState, Trainer
+
+EVAL_METRICS = ("global_return", "local_return", "residual_threat")
+
+
+def make_replay(config: TrainConfig, spec: AlgoSpec, capacity: int) -> Replay:
+    if config.per:
+        return prioritised_replay(capacity, spec.batch_size, config.per_alpha, config.per_eps)
+    return uniform_replay(capacity, spec.batch_size)
+
+
+def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: jax.Array, acting_randomly):
+    """Exploration actions of one seed -> (actions, key): uniform in [-1, 1]² while acting at random
+    (before learning_starts), else the policy plus N(0, σ) clipped to [-1, 1]. obs: [..., N, O]."""
+    key, k_random, k_noise = jax.random.split(key, 3)
+    policy = policy_actions(spec, actors, obs)
+    noisy = jnp.clip(policy + config.exploration_noise * jax.random.normal(k_noise, policy.shape), -1.0, 1.0)
+    uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
+    return jnp.where(acting_randomly, uniform, noisy), key
+
+
+def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay: Replay) -> Callable:
+    """`store_and_train(state, transitions [S, T*E]) -> (state, losses [S], trained)`: append every
+    seed's segment, then run one training phase if learning has started (losses NaN if not)."""
+    algo = algorithm(config.algo)
+
+    def train_seed(learner, buffer, key, beta):
+        key, k_phase = jax.random.split(key)
+        learner, buffer, losses = algo.train_phase(spec, replay, learner, buffer, k_phase, beta)
+        return learner, buffer, key, losses
+
+    train_seeds = jax.vmap(train_seed, in_axes=(0, 0, 0, None))
+
+    def store_and_train(state: TrainState, transitions: Transition):
+        buffer = jax.vmap(replay.add)(state.buffer, transitions)
+        beta = per_beta(config, plan, state.segment)
+        trained = plan.trains_after(state.segment)
+        loss_shapes = jax.eval_shape(train_seeds, state.learner, buffer, state.key, beta)[3]
+
+        def skip(learner, buffer, key, beta):
+            return learner, buffer, key, jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), loss_shapes)
+
+        # `trained` is the same for every seed, so under the seeds' vmap the cond stays a real branch.
+        learner, buffer, key, losses = jax.lax.cond(trained, train_seeds, skip, state.learner, buffer, state.key, beta)
+        return state.replace(learner=learner, buffer=buffer, key=key, segment=state.segment + 1), losses, trained
+
+    return store_and_train
+
+
+def capacity_of(config: TrainConfig, plan: Plan) -> int:
+    return min(config.buffer_size, plan.total_transitions)
+
+
+@struct.dataclass
+class Accumulator:
+    """Sums over a chunk's segments, per seed."""
+
+    episodes: jax.Array
+    global_sum: jax.Array
+    local_sum: jax.Array
+    losses: dict
+    trained: jax.Array
+    """[] phases that trained."""
+
+    def add(self, episodes, global_sum, local_sum, losses: dict, trained) -> Accumulator:
+        losses = {k: self.losses[k] + jnp.where(trained, v, 0.0) for k, v in losses.items()}
+        return Accumulator(self.episodes + episodes, self.global_sum + global_sum, self.local_sum + local_sum,
+                           losses, self.trained + trained.astype(jnp.int32))
+
+    def metrics(self) -> dict:
+        """Mean training returns of the finished episodes and mean losses (NaN before learning)."""
+        count = jnp.maximum(self.episodes, 1)
+        phases = jnp.where(self.trained > 0, self.trained, jnp.nan)
+        return {"train_global_return": self.global_sum / count, "train_local_return": self.local_sum / count,
+                **{k: v / phases for k, v in self.losses.items()}}
+
+
+def empty_accumulator(loss_shapes: dict, seeds: int) -> Accumulator:
+    zeros = jnp.zeros((seeds,), jnp.float32)
+    return Accumulator(zeros, zeros, zeros, {k: jnp.zeros(s.shape, s.dtype) for k, s in loss_shapes.items()},
+                       jnp.zeros((), jnp.int32))
+
+
+# ---------------------------------------------------------------------------------------------
+# The JAX collector: built-in scenarios, everything inside one jitted chunk
+
+
+@struct.dataclass
+class EnvCarry:
+    """One seed's E parallel envs between segments."""
+
+    env_state: object
+    """[E] env states."""
+    obs: jax.Array
+    """[E, N, O] current observations."""
+    return_global: jax.Array
+    """[E] running global return of the current episodes."""
+    return_local: jax.Array
+    """[E] running local return (Σ_i r_l,i) of the current episodes."""
+
+
+def learned_policy(spec: AlgoSpec, actors):
+    """The deterministic policy of `actors` as an env `Policy` (key, env, state, obs) -> actions."""
+    return lambda key, env, state, obs: policy_actions(spec, actors, obs)
+
+
+def evaluate_jax(spec: AlgoSpec, env, actors, keys: jax.Array, episodes: int) -> dict:
+    """Deterministic policies of every seed on `episodes` episodes each. actors: [S, ...], keys: [S] -> [S] means."""
+
+    def one_seed(a, k):
+        stats = episode_stats(env, learned_policy(spec, a), k, episodes)
+        return {name: getattr(stats, name).mean() for name in EVAL_METRICS}
+
+    return jax.vmap(one_seed)(actors, keys)
+
+
+def jax_trainer(config: TrainConfig) -> Trainer:
+    """The trainer of a resolved config on its built-in scenario(s)."""
+    env = make_env(config)
+    plan = make_plan(config, env.max_steps)
+    spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
+    algo = algorithm(config.algo)
+    replay = make_replay(config, spec, capacity_of(config, plan))
+    store_and_train = make_store_and_train(config, plan, spec, replay)
+    e = config.num_envs
+
+    def init_seed(seed_key):
+        k_init, k_reset = jax.random.split(streams.stream(seed_key, streams.INIT))
+        obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, e))
+        example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
+        carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)))
+        return (algo.init(spec, k_init), replay.init(example), streams.stream(seed_key, streams.TRAIN),
+                streams.stream(seed_key, streams.EVAL), carry)
+
+    @jax.jit
+    def init(run_key):
+        learner, buffer, key, eval_key, carry = jax.vmap(init_seed)(streams.seed_keys(run_key, config.seeds))
+        return TrainState(learner, buffer, key, eval_key, carry, jnp.zeros((), jnp.int32))
+
+    def rollout_seed(actors, carry: EnvCarry, key, acting_randomly):
+        """`segment_steps` steps of one seed's E envs -> (carry, key, transitions [T*E], finished-episode sums)."""
+
+        def step(state, _):
+            carry, key = state
+            actions, key = explore(spec, config, actors, carry.obs, key, acting_randomly)
+            key, k_env = jax.random.split(key)
+            goal = jax.vmap(env.goal)(carry.env_state)
+            obs, env_state, reward, done, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, e),
+                                                                              carry.env_state, actions)
+            transition = Transition(
+                obs=carry.obs, actions=actions, reward_global=reward.global_, reward_local=reward.local,
+                reward_total=reward.total, next_obs=info["final_obs"],
+                terminated=done.terminated.astype(jnp.float32), goal=goal,
+            )
+            ret_g = carry.return_global + reward.global_
+            ret_l = carry.return_local + reward.local.sum(-1)
+            ended = done.episode_over
+            carry = EnvCarry(env_state, obs, jnp.where(ended, 0.0, ret_g), jnp.where(ended, 0.0, ret_l))
+            return (carry, key), (transition, ended, ret_g * ended, ret_l * ended)
+
+        (carry, key), (transitions, ended, ret_g, ret_l) = jax.lax.scan(step, (carry, key), None,
+                                                                        length=plan.segment_steps)
+        flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)  # time-major [T*E]
+        return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum())
+
+    rollout_seeds = jax.vmap(rollout_seed, in_axes=(0, 0, 0, None))
+    evaluate_seeds = jax.jit(lambda actors, keys, episodes: evaluate_jax(spec, env, actors, keys, episodes),
+                             static_argnums=2)
+
+    def chunk(state: TrainState, chunk_index, num_segments):
+        def segment(_, carry):
+            state, acc = carry
+            collector, key, transitions, (episodes, g, l) = rollout_seeds(
+                state.learner.actors, state.collector, state.key, plan.acting_randomly(state.segment))
+            state, losses, trained = store_and_train(state.replace(collector=collector, key=key), transitions)
+            return state, acc.add(episodes, g, l, losses, trained)
+
+        loss_shapes = jax.eval_shape(store_and_train, state, jax.eval_shape(
+            rollout_seeds, state.learner.actors, state.collector, state.key, True)[2])[1]
+        state, acc = jax.lax.fori_loop(0, num_segments, segment, (state, empty_accumulator(loss_shapes, config.seeds)))
+        eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, chunk_index))(state.eval_key)
+        return state, {**evaluate_jax(spec, env, state.learner.actors, eval_keys, config.eval_episodes), **acc.metrics()}
+
+    chunk_jit = jax.jit(chunk, donate_argnums=0)
+
+    def run_chunk(state: TrainState, chunk_index: int):
+        return chunk_jit(state, jnp.int32(chunk_index), jnp.int32(plan.chunk_length(chunk_index)))
+
+    return Trainer(config=config, plan=plan, spec=spec, init=init, run_chunk=run_chunk, evaluate=evaluate_seeds,
+                   env_label=config.scenario_label)
+
+
+# ---------------------------------------------------------------------------------------------
+# The host collector: own PettingZoo ParallelEnvs stepped from Python
+
+
+def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
+    """The trainer of a resolved own-env config (`config.episode_steps` set) on envs made by `env_fn()`
+    (called S * E + 1 times: the training envs and one evaluation env)."""
+    from demaddpg.training.host_env import EnvInterface, evaluate_host, reset_seed, step_env
+
+    s_count, e_count, episode_steps = config.seeds, config.num_envs, config.episode_steps
+    envs = [env_fn() for _ in range(s_count * e_count)]
+    eval_env = env_fn()
+    interface = EnvInterface.of(envs[0])
+    for other_env in envs[1:] + [eval_env]:
+        other = EnvInterface.of(other_env)
+        if other.agents != interface.agents or other.obs_sizes != interface.obs_sizes:
+            raise ValueError("env_fn must make the same environment every call (agents and spaces differ)")
+    plan = make_plan(config, episode_steps)
+    n, o, a, g = interface.num_agents, interface.obs_dim, interface.action_dim, interface.goal_dim
+    spec = algo_spec(config, plan, n, o, a, g)
+    algo = algorithm(config.algo)
+    replay = make_replay(config, spec, capacity_of(config, plan))
+    store_and_train = jax.jit(make_store_and_train(config, plan, spec, replay), donate_argnums=0)
+    act = jax.jit(jax.vmap(lambda actors, obs, key, random: explore(spec, config, actors, obs, key, random),
+                           in_axes=(0, 0, 0, None)))
+    deterministic = jax.jit(lambda actors, obs: policy_actions(spec, actors, obs))
+    goal = np.ones((g,), np.float32)
+
+    def init_seed(seed_key):
+        example = example_transition(n, o, a, g)
+        return (algo.init(spec, streams.stream(seed_key, streams.INIT)), replay.init(example),
+                streams.stream(seed_key, streams.TRAIN), streams.stream(seed_key, streams.EVAL),
+                streams.stream(seed_key, streams.HOST_RESET))
+
+    @jax.jit
+    def init(run_key):
+        learner, buffer, key, eval_key, reset_key = jax.vmap(init_seed)(streams.seed_keys(run_key, s_count))
+        return TrainState(learner, buffer, key, eval_key, reset_key, jnp.zeros((), jnp.int32))
+
+    def evaluate(actors, keys, episodes: int) -> dict:
+        per_seed = []
+        for s in range(s_count):
+            seed_actors = jax.tree.map(lambda x: x[s], actors)
+            per_seed.append(evaluate_host(eval_env, interface, lambda ob: np.asarray(deterministic(seed_actors, ob)),
+                                          keys[s], episodes, episode_steps))
+        return {m: np.array([r[m] for r in per_seed]) for m in EVAL_METRICS}
+
+    def run_chunk(state: TrainState, chunk_index: int):
+        env_keys = [list(jax.random.split(jax.random.fold_in(state.collector[s], chunk_index), e_count))
+                    for s in range(s_count)]
+
+        def next_seed(s, e):
+            env_keys[s][e], k = jax.random.split(env_keys[s][e])
+            return reset_seed(k)
+
+        obs = np.zeros((s_count, e_count, n, o), np.float32)
+        for i, env in enumerate(envs):
+            s, e = divmod(i, e_count)
+            obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
+        t_in_episode = np.zeros((s_count, e_count), np.int64)
+        return_g, return_l = np.zeros((s_count, e_count)), np.zeros((s_count, e_count))
+        finished, sum_g, sum_l = np.zeros(s_count), np.zeros(s_count), np.zeros(s_count)
+        losses, trained_phases = {}, 0
+        for _ in range(plan.chunk_length(chunk_index)):
+            acting_randomly = bool(plan.acting_randomly(int(state.segment)))
+            fields = {f: np.zeros((plan.segment_steps, s_count, e_count) + shape, np.float32) for f, shape in (
+                ("obs", (n, o)), ("actions", (n, a)), ("reward_global", ()), ("reward_local", (n,)),
+                ("next_obs", (n, o)), ("terminated", ()))}
+            for t in range(plan.segment_steps):
+                actions, keys = act(state.learner.actors, obs, state.key, acting_randomly)
+                state = state.replace(key=keys)
+                actions = np.asarray(actions)
+                fields["obs"][t], fields["actions"][t] = obs, actions
+                for i, env in enumerate(envs):
+                    s, e = divmod(i, e_count)
+                    out = step_env(env, interface, actions[s, e], int(t_in_episode[s, e]), episode_steps)
+                    fields["next_obs"][t, s, e] = out.next_obs
+                    fields["reward_global"][t, s, e] = out.reward_global
+                    fields["reward_local"][t, s, e] = out.reward_local
+                    fields["terminated"][t, s, e] = out.terminated
+                    return_g[s, e] += out.reward_global
+                    return_l[s, e] += out.reward_local.sum()
+                    t_in_episode[s, e] += 1
+                    obs[s, e] = out.next_obs
+                    if out.over:
+                        finished[s] += 1
+                        sum_g[s] += return_g[s, e]
+                        sum_l[s] += return_l[s, e]
+                        return_g[s, e] = return_l[s, e] = t_in_episode[s, e] = 0
+                        obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
+            # [T, S, E, ...] -> [S, T * E, ...]: time-major within a segment, as the JAX collector stores it.
+            flat = {f: np.swapaxes(v, 0, 1).reshape((s_count, -1) + v.shape[3:]) for f, v in fields.items()}
+            transitions = Transition(
+                obs=flat["obs"], actions=flat["actions"], reward_global=flat["reward_global"],
+                reward_local=flat["reward_local"], reward_total=flat["reward_local"], next_obs=flat["next_obs"],
+                terminated=flat["terminated"], goal=np.broadcast_to(goal, flat["terminated"].shape + goal.shape),
+            )
+            state, phase_losses, trained = store_and_train(state, transitions)
+            if bool(trained):
+                trained_phases += 1
+                for k, v in jax.device_get(phase_losses).items():
+                    losses[k] = losses.get(k, 0.0) + np.asarray(v)
+        eval_keys = [jax.random.fold_in(state.eval_key[s], chunk_index) for s in range(s_count)]
+        metrics = evaluate(state.learner.actors, eval_keys, config.eval_episodes)
+        count = np.maximum(finished, 1)
+        metrics.update(train_global_return=sum_g / count, train_local_return=sum_l / count,
+                       **{k: v / trained_phases for k, v in losses.items()})
+        return state, metrics
+
+    name = config.env or str(getattr(envs[0], "metadata", {}).get("name", type(envs[0]).__name__))
+    return Trainer(config=config, plan=plan, spec=spec, init=init, run_chunk=run_chunk, evaluate=evaluate,
+                   env_label=name.rsplit(":", 1)[-1])

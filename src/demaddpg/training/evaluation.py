@@ -1,0 +1,115 @@
+"""`demaddpg evaluate RUN_DIR`: a run's deterministic policies on held-out keys (SPEC §3), with the
+scripted policies on the same episode keys as the yardstick.
+
+Per seed: means over `episodes` of the global return, the local return and the per-step residual
+threat; across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, random and greedy
+play the very episodes the learned policy played (same keys, so the same scenes and bystander
+draws), and `paired` holds learned − baseline with its 95% CI: over seeds when the run has
+several (the per-seed mean differences), else over episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from functools import partial
+
+import jax
+import numpy as np
+
+from demaddpg.envs.heuristics import POLICIES, policy_fn
+from demaddpg.envs.rollout import episode_stats
+from demaddpg.training import rundir, streams
+from demaddpg.training.collectors import EVAL_METRICS, learned_policy
+from demaddpg.training.config import SCENARIOS, make_env
+from demaddpg.training.loop import load_run_learner, seed_key_array
+
+
+def _ci95(values: np.ndarray) -> float | None:
+    return rundir.summary_stats(values)["ci95"]
+
+
+@partial(jax.jit, static_argnums=(0, 1, 4))
+def _learned_episodes(spec, env, actors, keys, episodes: int):
+    """Per-episode stats of every seed's learned policy: [S, E] each."""
+    return jax.vmap(lambda a, k: episode_stats(env, learned_policy(spec, a), k, episodes))(actors, keys)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 3))
+def _scripted_episodes(env, policy, keys, episodes: int):
+    """Per-episode stats of a scripted policy on every seed's keys: [S, E] each."""
+    return jax.vmap(lambda k: episode_stats(env, policy, k, episodes))(keys)
+
+
+def _policy_summary(per_episode) -> dict:
+    """{metric: {mean, ci95, per_seed}} from [S, E] per-episode stats (CI over seeds)."""
+    return {m: rundir.summary_stats(np.asarray(getattr(per_episode, m)).mean(axis=1)) for m in EVAL_METRICS}
+
+
+def _paired(learned, baseline) -> dict:
+    """learned − baseline on the same episodes: mean and 95% CI over seeds (S >= 2) or over episodes."""
+    out = {}
+    for m in EVAL_METRICS:
+        diff = np.asarray(getattr(learned, m), np.float64) - np.asarray(getattr(baseline, m), np.float64)  # [S, E]
+        over = diff.mean(axis=1) if diff.shape[0] >= 2 else diff[0]
+        out[m] = {"mean": float(diff.mean()), "ci95": _ci95(over)}
+    out["ci_over"] = "seeds" if np.asarray(getattr(learned, EVAL_METRICS[0])).shape[0] >= 2 else "episodes"
+    return out
+
+
+def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None, seed: int = 0,
+                 baselines: bool = False) -> dict:
+    """Evaluate the final parameters of `run_dir` (and, with `baselines`, noop / random / greedy on the
+    same keys); writes `eval__<scenario>__<episodes>[__baselines].json` there and returns it."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if scenario is not None and scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
+    trainer, learner = load_run_learner(run_dir)
+    config = trainer.config
+    if config.env and (scenario is not None or baselines):
+        raise ValueError("--scenario and --baselines apply to runs on the built-in scenarios, not to own envs")
+    keys = streams.streams(seed_key_array(config), streams.TEST, seed)
+    target = config if scenario is None else dataclasses.replace(config, scenario=scenario, scenarios="")
+    result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label,
+              "scenario": target.scenario_label, "episodes": episodes, "seeds": config.seeds}
+    if config.env:
+        per_seed = jax.device_get(trainer.evaluate(learner.actors, keys, episodes))
+        result["policies"] = {"learned": {m: rundir.summary_stats(per_seed[m]) for m in EVAL_METRICS}}
+    else:
+        env = make_env(target)
+        learned = _learned_episodes(trainer.spec, env, learner.actors, keys, episodes)
+        result["policies"] = {"learned": _policy_summary(learned)}
+        if baselines:
+            result["paired"] = {}
+            for name in POLICIES:
+                scripted = _scripted_episodes(env, policy_fn(name), keys, episodes)
+                result["policies"][name] = _policy_summary(scripted)
+                result["paired"][name] = _paired(learned, scripted)
+    suffix = "__baselines" if baselines else ""
+    rundir.atomic_write(os.path.join(run_dir, f"eval__{target.scenario_label}__{episodes}{suffix}.json"),
+                        json.dumps(result, indent=2))
+    return result
+
+
+def _cell(stats: dict, digits: int) -> str:
+    spread = "" if stats["ci95"] is None else f" ± {stats['ci95']:.{digits}f}"
+    return f"{stats['mean']:.{digits}f}{spread}"
+
+
+def format_result(result: dict) -> str:
+    """A table: one row per policy, and learned − baseline paired differences."""
+    ci = "over seeds" if result["seeds"] >= 2 else "one seed: CI over episodes for paired differences only"
+    lines = [f"{result['algo']} trained on {result['trained_on']}, evaluated on {result['scenario']} "
+             f"({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI {ci})",
+             f"  {'policy':10s} {'global return':>22s} {'local return':>22s} {'residual threat':>22s}"]
+    for name, stats in result["policies"].items():
+        lines.append(f"  {name:10s} " + " ".join(f"{_cell(stats[m], 4 if m == 'residual_threat' else 3):>22s}"
+                                                 for m in EVAL_METRICS))
+    for name, diff in result.get("paired", {}).items():
+        lines.append(f"  {'− ' + name:10s} " + " ".join(f"{_cell(diff[m], 4 if m == 'residual_threat' else 3):>22s}"
+                                                       for m in EVAL_METRICS))
+    if result.get("paired"):
+        lines.append(f"  (− rows: learned minus that policy on the same episodes, CI over {next(iter(result['paired'].values()))['ci_over']})")
+    return "\n".join(lines)

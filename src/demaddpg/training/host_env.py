@@ -1,0 +1,179 @@
+"""The boundary to the user's own PettingZoo environments (SPEC §2 "Own environments").
+
+Any `pettingzoo.ParallelEnv` whose spaces are `Box`es trains through the host collector of
+`demaddpg.training.collectors`: `EnvInterface` is what the learner sees of it, `step_env` one
+step reduced to the learner's view, `evaluate_host` a deterministic evaluation.
+
+Rewards: global r_g = mean over agents of `infos[agent]["global_reward"]` (the agents that report
+it) and, when no agent reports one, the mean of the agents' rewards; local r_l,i = agent i's
+reward, which is also the reward of the single-critic baselines. An episode ends when every
+agent is terminated or truncated (all at the same step: the team is one learner), or after
+`episode_steps` steps; `terminations` stop the bootstrap, truncations do not.
+
+Agents whose observations are shorter than the longest are zero-padded at the end (obs are
+flattened first); all agents must share one action shape. Policies act in [-1, 1], which is
+mapped linearly onto each agent's action `Box` bounds (so those must be finite).
+
+Shape legend: N agents, O (padded) observation, A action.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EnvInterface:
+    """What the learner sees of a ParallelEnv: agent order, padded sizes and action bounds."""
+
+    agents: tuple[str, ...]
+    obs_sizes: tuple[int, ...]
+    """Flattened observation size of each agent (before padding to `obs_dim`)."""
+    action_dim: int
+    low: np.ndarray
+    """[N, A] lower action bounds."""
+    high: np.ndarray
+    """[N, A] upper action bounds."""
+    goal_dim: int = 1
+    """Own environments have no scenario goal: a constant one-hot of size 1 (UVFA is refused)."""
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.agents)
+
+    @property
+    def obs_dim(self) -> int:
+        return max(self.obs_sizes)
+
+    @staticmethod
+    def of(env) -> EnvInterface:
+        """Inspect `env` (ValueError for anything the learner cannot handle)."""
+        from gymnasium import spaces
+
+        agents = tuple(env.possible_agents)
+        if not agents:
+            raise ValueError("the environment has no possible_agents")
+        obs_sizes, lows, highs, shapes = [], [], [], set()
+        for agent in agents:
+            obs_space, act_space = env.observation_space(agent), env.action_space(agent)
+            for kind, space in (("observation", obs_space), ("action", act_space)):
+                if not isinstance(space, spaces.Box):
+                    raise ValueError(f"{kind} space of {agent} is {type(space).__name__}; only Box spaces are supported")
+            obs_sizes.append(int(np.prod(obs_space.shape)))
+            if len(act_space.shape) != 1:
+                raise ValueError(f"action space of {agent} must be 1-D, got shape {act_space.shape}")
+            if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+                raise ValueError(f"action space of {agent} must have finite bounds, got {act_space}")
+            shapes.add(act_space.shape)
+            lows.append(np.asarray(act_space.low, np.float32))
+            highs.append(np.asarray(act_space.high, np.float32))
+        if len(shapes) != 1:
+            raise ValueError(f"every agent needs the same action shape, got {sorted(shapes)}")
+        return EnvInterface(agents, tuple(obs_sizes), lows[0].shape[0], np.stack(lows), np.stack(highs))
+
+    def obs_array(self, obs: dict) -> np.ndarray:
+        """`[N, O]` float32: each agent's flattened observation, zero-padded to `obs_dim`."""
+        out = np.zeros((self.num_agents, self.obs_dim), np.float32)
+        for i, agent in enumerate(self.agents):
+            if agent not in obs:
+                raise ValueError(f"the environment returned no observation for {agent}")
+            out[i, : self.obs_sizes[i]] = np.asarray(obs[agent], np.float32).ravel()
+        return out
+
+    def env_actions(self, actions: np.ndarray) -> dict:
+        """Policy actions `[N, A]` in [-1, 1] -> the env's dict, mapped onto each agent's bounds."""
+        scaled = self.low + (actions + 1.0) * 0.5 * (self.high - self.low)
+        return {agent: scaled[i] for i, agent in enumerate(self.agents)}
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """One env step reduced to the learner's view."""
+
+    next_obs: np.ndarray
+    """[N, O] observation reached (before any reset)."""
+    reward_global: float
+    reward_local: np.ndarray
+    """[N]"""
+    terminated: bool
+    over: bool
+    """The episode ended (termination, truncation or the `episode_steps` limit)."""
+    residual_threat: float
+    """`infos[agent]["residual_threat"]` when the env reports it, else NaN."""
+
+
+def step_env(env, interface: EnvInterface, actions: np.ndarray, t: int, episode_steps: int) -> StepOutcome:
+    """Step `env` with policy actions `[N, A]`; `t` counts the steps taken in this episode before it."""
+    obs, rewards, terminations, truncations, infos = env.step(interface.env_actions(actions))
+    for name, table in (("reward", rewards), ("termination", terminations), ("truncation", truncations)):
+        missing = [a for a in interface.agents if a not in table]
+        if missing:
+            raise ValueError(f"the environment returned no {name} for {missing}")
+    local = np.array([rewards[a] for a in interface.agents], np.float32)
+    infos = infos or {}
+    reported = [infos[a]["global_reward"] for a in interface.agents if "global_reward" in infos.get(a, {})]
+    reward_global = float(np.mean(reported)) if reported else float(local.mean())
+    ended = [bool(terminations[a]) or bool(truncations[a]) for a in interface.agents]
+    if any(ended) and not all(ended):
+        early = [a for a, e in zip(interface.agents, ended) if e]
+        raise ValueError(f"agents {early} ended the episode while others continue; training needs every agent "
+                         "to end it at the same step")
+    terminated = any(bool(terminations[a]) for a in interface.agents)
+    threat = [infos[a]["residual_threat"] for a in interface.agents if "residual_threat" in infos.get(a, {})]
+    return StepOutcome(
+        next_obs=interface.obs_array(obs), reward_global=reward_global, reward_local=local, terminated=terminated,
+        over=all(ended) or t + 1 >= episode_steps, residual_threat=float(np.mean(threat)) if threat else float("nan"),
+    )
+
+
+def reset_seed(key: jax.Array) -> int:
+    """A `reset(seed=...)` integer drawn from `key`."""
+    return int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
+
+
+def evaluate_host(env, interface: EnvInterface, policy: Callable[[np.ndarray], np.ndarray], key: jax.Array,
+                 episodes: int, episode_steps: int) -> dict:
+    """Deterministic `policy(obs [N, O]) -> actions [N, A]` on `episodes` episodes seeded from `key`.
+
+    Means over episodes of Σ_t r_g, Σ_t Σ_i r_l,i and the per-step residual threat (NaN unless
+    the env reports `residual_threat`).
+    """
+    g, l, threat = [], [], []
+    for k in jax.random.split(key, episodes):
+        obs, _ = env.reset(seed=reset_seed(k))
+        obs = interface.obs_array(obs)
+        ret_g = ret_l = 0.0
+        threats = []
+        for t in range(episode_steps):
+            out = step_env(env, interface, policy(obs), t, episode_steps)
+            ret_g += out.reward_global
+            ret_l += float(out.reward_local.sum())
+            threats.append(out.residual_threat)
+            obs = out.next_obs
+            if out.over:
+                break
+        g.append(ret_g)
+        l.append(ret_l)
+        threat.append(np.mean(threats))
+    return {"global_return": np.float32(np.mean(g)), "local_return": np.float32(np.mean(l)),
+            "residual_threat": np.float32(np.mean(threat))}
+
+
+def load_factory(path: str) -> Callable[[], object]:
+    """The env factory named `package.module:factory` (ValueError saying what is missing)."""
+    module_name, _, attr = path.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"--env must be package.module:factory, got {path!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"cannot import {module_name!r} for --env {path}: {error}") from error
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"{module_name} has no callable {attr!r} (--env {path})")
+    return factory

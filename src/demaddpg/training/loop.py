@@ -1,0 +1,232 @@
+"""The one training driver: chunks -> metrics -> run directory, for built-in and own environments.
+
+`make_trainer(config)` builds the run's pure pieces (`Trainer`: `init`, `run_chunk`,
+`final_eval`) with the JAX collector, or with the host collector for an own PettingZoo env
+(`config.env = "package.module:factory"`, or `env_fn=`). `train(trainer, key)` runs them;
+`train_run` / `resume_run` do the same inside a SPEC §3 run directory, checkpointing after every
+chunk, so an interrupted run continues where it stopped and ends where an uninterrupted run ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import numpy as np
+
+from demaddpg.training import rundir
+from demaddpg.training.collectors import host_trainer, jax_trainer
+from demaddpg.training.config import TrainConfig, resolve
+from demaddpg.training.state import Trainer, TrainState
+
+
+def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> Trainer:
+    """The trainer of `config` (validated here, before anything compiles).
+
+    With `config.env` (`package.module:factory`) or `env_fn`, it trains on that own PettingZoo
+    `ParallelEnv` through the host collector; otherwise on the built-in scenario(s).
+    """
+    if env_fn is not None and not config.env:
+        config = dataclasses.replace(config, env=getattr(env_fn, "__name__", "own_env"))
+    config = resolve(config)
+    if not config.env:
+        return jax_trainer(config)
+    if env_fn is None:
+        from demaddpg.training.host_env import load_factory
+
+        env_fn = load_factory(config.env)
+    return host_trainer(config, env_fn)
+
+
+@dataclass
+class Progress:
+    """Where a run stands after `chunks_done` chunks: pass it back to `train` to continue."""
+
+    chunks_done: int
+    state: TrainState
+    history: list[dict]
+    """One dict of numpy arrays ([S] each) per evaluation point so far."""
+
+
+@dataclass
+class TrainResult:
+    progress: Progress
+    final_eval: dict | None
+    """Per-seed final evaluation ([S] arrays); None when the run stopped before its last chunk."""
+
+    @property
+    def finished(self) -> bool:
+        return self.final_eval is not None
+
+    @property
+    def state(self) -> TrainState:
+        return self.progress.state
+
+    @property
+    def history(self) -> list[dict]:
+        return self.progress.history
+
+
+def _check_max_chunks(max_chunks: int | None) -> None:
+    if max_chunks is not None and max_chunks < 1:
+        raise ValueError(f"max_chunks must be >= 1, got {max_chunks}")
+
+
+def train(trainer: Trainer, key: jax.Array, on_chunk: Callable[[dict, Progress], None] | None = None,
+          start: Progress | None = None, max_chunks: int | None = None) -> TrainResult:
+    """Run the chunks of the experiment of run key `key`, then the final evaluation.
+
+    `start` continues a saved `Progress` (same config and key); `max_chunks` stops after that many
+    chunks of this call (no final evaluation unless the run is done). `on_chunk(metrics,
+    progress)` sees every evaluation point and the state right after it; that state is donated
+    to the next chunk, so read or save it there.
+    """
+    _check_max_chunks(max_chunks)
+    plan, seeds = trainer.plan, trainer.config.seeds
+    progress = start if start is not None else Progress(0, trainer.init(key), [])
+    stop = plan.num_chunks if max_chunks is None else min(plan.num_chunks, progress.chunks_done + max_chunks)
+    for chunk in range(progress.chunks_done, stop):
+        state, metrics = trainer.run_chunk(progress.state, chunk)
+        metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
+        segments = plan.segments_before(chunk) + plan.chunk_length(chunk)
+        metrics["episode"] = np.full((seeds,), plan.episodes_done(segments))
+        metrics["env_steps"] = np.full((seeds,), segments * plan.segment_transitions)
+        progress = Progress(chunk + 1, state, progress.history + [metrics])
+        if on_chunk is not None:
+            on_chunk(metrics, progress)
+    if progress.chunks_done < plan.num_chunks:
+        return TrainResult(progress, None)
+    final = jax.device_get(trainer.final_eval(progress.state, key))
+    return TrainResult(progress, {k: np.asarray(v) for k, v in final.items()})
+
+
+def make_train(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> Callable[[jax.Array], TrainResult]:
+    """PureJaxRL style: `make_train(config)(key) -> TrainResult`."""
+    trainer = make_trainer(config, env_fn)
+    return lambda key: train(trainer, key)
+
+
+def state_template(trainer: Trainer) -> TrainState:
+    """Shapes and dtypes (`jax.ShapeDtypeStruct` leaves) of the trainer's `TrainState`."""
+    return jax.eval_shape(trainer.init, jax.random.key(0))
+
+
+def load_checkpoint(run_dir: str, trainer: Trainer) -> tuple[Progress, list[dict], float]:
+    """The last checkpoint of `run_dir` -> (progress, metrics.csv rows, training wall time in s)."""
+    with open(os.path.join(run_dir, rundir.CHECKPOINT), "rb") as f:
+        state, chunks, history, rows, elapsed = rundir.state_from_bytes(f.read(), state_template(trainer))
+    return Progress(chunks, state, history), rows, elapsed
+
+
+def load_run_learner(run_dir: str, env_fn: Callable[[], object] | None = None):
+    """(trainer, learner of every seed) of a finished run directory (ValueError if it has no parameters)."""
+    config = rundir.read_config(run_dir)
+    path = os.path.join(run_dir, rundir.PARAMS)
+    if not os.path.isfile(path):
+        raise ValueError(f"{run_dir} has no final parameters yet (an interrupted run?); "
+                         f"finish it with `demaddpg train --resume {run_dir}`")
+    trainer = make_trainer(config, env_fn)
+    return trainer, rundir.load_learner(path, state_template(trainer).learner)
+
+
+def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None) -> str:
+    """Train `config` in a new SPEC §3 run directory under `config.run_root`; returns its path.
+
+    With `max_chunks` the run stops after that many chunks, leaving a checkpoint that
+    `resume_run` continues from.
+    """
+    _check_max_chunks(max_chunks)
+    trainer = make_trainer(config, env_fn)
+    config = trainer.config
+    path = rundir.new_run_directory(config.run_root, trainer.env_label, config.algo_label)
+    rundir.atomic_write(os.path.join(path, rundir.CONFIG), rundir.config_to_json(config))
+    _drive(trainer, path, None, [], 0.0, max_chunks)
+    return path
+
+
+def resume_run(run_dir: str, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None,
+               progress_bar: bool | None = None) -> str:
+    """Continue the interrupted run in `run_dir` from its last checkpoint (from the start when it
+    has none yet); a finished run is left as it is. Returns `run_dir`.
+
+    The run's own config.json decides everything; `progress_bar` only overrides the progress bar.
+    Own-env runs made from Python need their `env_fn` again (CLI runs re-import `--env`).
+    """
+    _check_max_chunks(max_chunks)
+    config = rundir.read_config(run_dir)
+    if rundir.is_finished(run_dir):
+        return run_dir
+    if progress_bar is not None:
+        config = dataclasses.replace(config, progress=progress_bar)
+    trainer = make_trainer(config, env_fn)
+    if os.path.isfile(os.path.join(run_dir, rundir.CHECKPOINT)):
+        start, rows, elapsed = load_checkpoint(run_dir, trainer)
+    else:
+        start, rows, elapsed = None, [], 0.0
+    _drive(trainer, run_dir, start, rows, elapsed, max_chunks)
+    return run_dir
+
+
+def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[dict], elapsed: float,
+           max_chunks: int | None) -> None:
+    """Train from `start`, checkpointing after every chunk, and finish the run directory when done.
+
+    After each chunk the checkpoint is written first, then metrics.csv, then TensorBoard: an
+    interruption between them loses at most that chunk's TensorBoard points, and metrics.csv is
+    always rewritten from the checkpoint's rows, so a resumed run never duplicates a row.
+    """
+    from tensorboardX import SummaryWriter
+    from tqdm import tqdm
+
+    config, plan = trainer.config, trainer.plan
+    rows = list(rows)
+    metrics_path = os.path.join(run_dir, "metrics.csv")
+    if start is not None:
+        rundir.write_metrics_csv(metrics_path, rows)
+    for note in plan.notes:
+        print(f"note: {note}")
+    writer = SummaryWriter(os.path.join(run_dir, "tensorboard"))
+    begin = time.time()
+    done = 0 if start is None else start.chunks_done
+    total_episodes = plan.episodes_done(plan.total_segments)
+    bar = tqdm(total=total_episodes, initial=plan.episodes_done(plan.segments_before(done)), unit="ep",
+               disable=not config.progress, desc=config.algo_label)
+
+    def on_chunk(metrics: dict, progress: Progress) -> None:
+        wall = elapsed + time.time() - begin
+        episode = int(metrics["episode"][0])
+        rows.extend(rundir.metric_rows(metrics, config.seeds, wall))
+        rundir.atomic_write(os.path.join(run_dir, rundir.CHECKPOINT),
+                            rundir.checkpoint_bytes(progress.state, progress.chunks_done, progress.history, rows, wall))
+        rundir.write_metrics_csv(metrics_path, rows)
+        rundir.log_scalars(writer, metrics, config.seeds, episode)
+        steps = (int(metrics["env_steps"][0]) - plan.segments_before(done) * plan.segment_transitions) * config.seeds
+        bar.update(episode - bar.n)
+        bar.set_postfix({"steps/s": f"{steps / max(time.time() - begin, 1e-9):.0f}",
+                         "G": f"{np.nanmean(metrics['train_global_return']):.2f}",
+                         "L": f"{np.nanmean(metrics['train_local_return']):.2f}",
+                         "evalG": f"{np.nanmean(metrics['global_return']):.2f}"})
+
+    result = train(trainer, jax.random.key(config.seed), on_chunk, start=start, max_chunks=max_chunks)
+    bar.close()
+    writer.close()
+    if not result.finished:
+        return
+    rundir.save_learner(os.path.join(run_dir, rundir.PARAMS), result.state.learner)
+    rundir.write_final_eval(run_dir, result.final_eval, trainer.env_label, config.algo_label,
+                            config.final_eval_episodes, config.seeds, elapsed + time.time() - begin)
+
+
+def seed_key_array(config: TrainConfig) -> jax.Array:
+    """[S] per-seed keys of the run `config` describes."""
+    from demaddpg.training import streams
+
+    return streams.seed_keys(jax.random.key(config.seed), config.seeds)
+
+
+__all__ = ["Progress", "TrainResult", "load_checkpoint", "load_run_learner", "make_train", "make_trainer",
+           "resume_run", "seed_key_array", "state_template", "train", "train_run"]

@@ -1,0 +1,138 @@
+"""How a run's budget is cut into segments and chunks, and the training schedule (SPEC §2).
+
+A *segment* is `segment_steps` steps of each of the E parallel envs of a seed followed by one
+*training phase* (`critic_steps` critic and `actor_steps` actor updates); a *chunk* is the
+segments between two evaluations. Budgets are rounded to whole segments, and the last chunk may
+be shorter; `Plan.notes` says what was rounded.
+
+The two readings of the paper's "Steps per train Q_g: 4, Q_l: 2":
+- `per-episode` (SPEC §2): a phase every `train_every` = 25 steps with `global_updates` = 4 global
+  and `local_updates` = 2 local + actor steps, times E;
+- `interval` (the MADDPG code lineage): a global step every `global_interval` = 4 env steps and a
+  local + actor step every `local_interval` = 2, i.e. segments of lcm(4, 2) = 4 steps with E global
+  and 2E local + actor steps (≈ 6 and 12 per 25-step episode).
+Single-critic baselines make `baseline_updates` actor steps per phase (per-episode) or one every
+`local_interval` steps (interval), each after `policy_delay` critic steps with TD3 (else 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from demaddpg.algos.common import AlgoSpec
+from demaddpg.training.config import TrainConfig
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Segments, chunks and update counts of one run (per seed)."""
+
+    num_envs: int
+    max_steps: int
+    """Steps per episode."""
+    segment_steps: int
+    """Steps of every parallel env between two training phases."""
+    critic_steps: int
+    """Critic updates per phase (de_maddpg: global critic), all E envs included."""
+    actor_steps: int
+    """Actor updates per phase (de_maddpg: with the local critics), all E envs included."""
+    total_segments: int
+    chunk_segments: int
+    """Segments per chunk (the last chunk may have fewer)."""
+    learning_starts: int
+    """Transitions stored with uniform random actions before the first training phase."""
+    notes: tuple[str, ...] = ()
+    """What was rounded, in words."""
+
+    @property
+    def segment_transitions(self) -> int:
+        return self.num_envs * self.segment_steps
+
+    @property
+    def total_transitions(self) -> int:
+        return self.total_segments * self.segment_transitions
+
+    @property
+    def num_chunks(self) -> int:
+        return -(-self.total_segments // self.chunk_segments)
+
+    def chunk_length(self, chunk: int) -> int:
+        """Segments in chunk `chunk` (0-based)."""
+        return min(self.chunk_segments, self.total_segments - chunk * self.chunk_segments)
+
+    def segments_before(self, chunk: int) -> int:
+        return chunk * self.chunk_segments
+
+    def episodes_done(self, segments: int) -> int:
+        """Whole episodes' worth of transitions stored after `segments` segments."""
+        return segments * self.segment_transitions // self.max_steps
+
+    def acting_randomly(self, segment):
+        """Segment `segment` (0-based) still acts uniformly at random: fewer than learning_starts stored before it."""
+        return segment * self.segment_transitions < self.learning_starts
+
+    def trains_after(self, segment):
+        """The phase after segment `segment` runs: at least learning_starts transitions are stored."""
+        return (segment + 1) * self.segment_transitions >= self.learning_starts
+
+
+def update_counts(config: TrainConfig) -> tuple[int, int, int]:
+    """(segment_steps, critic_steps, actor_steps) of the config's schedule, E envs included."""
+    e = config.num_envs
+    delay = config.policy_delay if (config.td3 or config.algo == "matd3") else 1
+    if config.schedule == "interval":
+        if config.algo == "de_maddpg":
+            steps = math.lcm(config.global_interval, config.local_interval)
+            return steps, e * steps // config.global_interval, e * steps // config.local_interval
+        return config.local_interval, delay * e, e
+    if config.algo == "de_maddpg":
+        return config.train_every, e * config.global_updates, e * config.local_updates
+    return config.train_every, e * config.baseline_updates * delay, e * config.baseline_updates
+
+
+def make_plan(config: TrainConfig, max_steps: int) -> Plan:
+    """The plan of a resolved config for episodes of `max_steps` steps (ValueError if it would never train)."""
+    segment_steps, critic_steps, actor_steps = update_counts(config)
+    per_segment = config.num_envs * segment_steps
+    notes = []
+    wanted = config.episodes * max_steps
+    total_segments = max(1, round(wanted / per_segment))
+    if total_segments * per_segment != wanted:
+        notes.append(f"budget rounded to whole training phases: {total_segments * per_segment} transitions "
+                     f"({total_segments * per_segment / max_steps:g} episodes) instead of {wanted} "
+                     f"({config.episodes} episodes); a phase follows every {per_segment} transitions")
+    chunk_wanted = config.eval_every * max_steps
+    chunk_segments = min(total_segments, max(1, round(chunk_wanted / per_segment)))
+    if chunk_segments * per_segment != chunk_wanted:
+        notes.append(f"evaluation every {chunk_segments * per_segment / max_steps:g} episodes instead of "
+                     f"{config.eval_every} (whole training phases)")
+    plan = Plan(num_envs=config.num_envs, max_steps=max_steps, segment_steps=segment_steps, critic_steps=critic_steps,
+                actor_steps=actor_steps, total_segments=total_segments, chunk_segments=chunk_segments,
+                learning_starts=config.learning_starts, notes=tuple(notes))
+    if plan.learning_starts >= plan.total_transitions:
+        raise ValueError(f"this run would never train: learning_starts ({plan.learning_starts}) >= all the "
+                         f"transitions it collects ({plan.total_transitions} = {config.episodes} episodes x "
+                         f"{max_steps} steps); raise --episodes or lower --learning-starts")
+    return plan
+
+
+def per_beta(config: TrainConfig, plan: Plan, segment):
+    """PER's importance exponent after segment `segment`: annealed linearly from per_beta_start to 1
+    over per_beta_episodes episodes of stored transitions."""
+    episodes = (segment + 1) * plan.segment_transitions / plan.max_steps
+    return config.per_beta_start + (1.0 - config.per_beta_start) * jnp.minimum(1.0, episodes / config.per_beta_episodes)
+
+
+def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, action_dim: int, goal_dim: int) -> AlgoSpec:
+    """The static variant of a resolved config."""
+    return AlgoSpec(
+        algo=config.algo, num_agents=num_agents, obs_dim=obs_dim, action_dim=action_dim, goal_dim=goal_dim,
+        hidden=tuple(config.hidden), twin=config.td3 or config.algo == "matd3", per=config.per, uvfa=config.uvfa,
+        critic_steps=plan.critic_steps, actor_steps=plan.actor_steps, batch_size=config.batch_size,
+        gamma=config.gamma, tau=config.tau, actor_lr=config.actor_lr, critic_lr=config.critic_lr,
+        grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
+        global_weight=config.global_weight,
+    )
