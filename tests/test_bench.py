@@ -18,9 +18,11 @@ def test_scan_rollout_runs_every_env_every_step():
 def test_bench_env_rows(capsys):
     rows = bench_env(scenarios=("pie_in_the_face",), num_envs=(1, 4), steps=30, repeats=1, pettingzoo_steps=30)
     assert [(r["loop"], r["num_envs"]) for r in rows] == [("jax scan", 1), ("jax scan", 4), ("pettingzoo", 1)]
-    for r in rows:
-        assert r["steps_per_s"] > 0 and r["compile_s"] > 0
-    assert rows[1]["episodes"] == 4 * (30 // 25)
+    for r, envs in zip(rows, (1, 4, 1)):
+        # The rate is the steps taken over the timed seconds, not anything else.
+        assert r["steps_per_s"] == pytest.approx(envs * 30 / r["run_s"], rel=1e-9)
+        assert 0 < r["run_s"] and 0 < r["compile_s"]
+    assert rows[0]["episodes"] == 1 * (30 // 25) and rows[1]["episodes"] == 4 * (30 // 25)
     table = capsys.readouterr().out
     assert "| pie_in_the_face | jax scan | 4 |" in table and "| pie_in_the_face | pettingzoo | 1 |" in table
     with pytest.raises(ValueError, match="valid scenarios"):

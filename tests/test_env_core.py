@@ -351,9 +351,14 @@ def test_unknown_scenario_lists_the_valid_names():
         make_multi(["street", "nowhere"])
 
 
-@pytest.mark.parametrize("bad", [dict(num_guards=0), dict(num_guards=33), dict(num_visible=11), dict(num_bystanders=0)])
-def test_bad_counts_are_rejected(bad):
-    with pytest.raises(ValueError):
+@pytest.mark.parametrize("bad, message", [
+    (dict(num_guards=0), r"num_guards must be in 1\.\.32, got 0"),
+    (dict(num_guards=33), r"num_guards must be in 1\.\.32, got 33"),
+    (dict(num_visible=11), r"num_visible must be in 0\.\.num_bystanders=10, got 11"),
+    (dict(num_bystanders=0), r"num_bystanders must be >= 1, got 0"),
+])
+def test_bad_counts_are_rejected(bad, message):
+    with pytest.raises(ValueError, match=message):
         make("shopping_mall", **bad)
 
 

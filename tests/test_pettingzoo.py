@@ -115,6 +115,12 @@ def test_rgb_array_render():
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
+    from demaddpg.envs.render import COLOURS, Renderer
+
+    # The frame is the core renderer's drawing of the env's current state, guards and VIP included.
+    np.testing.assert_array_equal(frame, Renderer(env.env.params).draw(env._state))
+    guard = np.array([int(COLOURS["guard"][i:i + 2], 16) for i in (1, 3, 5)])
+    assert np.all(np.abs(frame.astype(int) - guard) <= 12, axis=-1).sum() > 100
     env.close()
     with pytest.warns(UserWarning, match="render_mode"):
         assert parallel_env("shopping_mall").render() is None

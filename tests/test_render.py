@@ -7,7 +7,7 @@ from PIL import Image
 
 from demaddpg.tools.cli import main
 from demaddpg.envs import make
-from demaddpg.envs.render import COLOURS, Renderer, render
+from demaddpg.envs.render import COLOURS, Renderer, render, scene_extent, states_extent
 
 
 def _has_colour(frame: np.ndarray, hex_colour: str, tolerance: int = 12) -> bool:
@@ -53,3 +53,27 @@ def test_bad_render_arguments(tmp_path):
         render(out=tmp_path / "x.png")
     with pytest.raises(SystemExit, match="valid policies"):
         main(["render", "--policy", "trained", "--out", str(tmp_path / "x.gif")])
+
+
+def _colour_pixels(frame: np.ndarray, hex_colour: str, tolerance: int = 12) -> int:
+    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return int(np.all(np.abs(frame.astype(int) - rgb) <= tolerance, axis=-1).sum())
+
+
+def test_street_frame_holds_every_guard_and_building():
+    env = make("street")
+    _, state = env.reset(jax.random.key(0))
+    p = env.params
+    # Guard 0 starts 0.3 above the VIP at y = 0.9 (its top edge at 1.28); buildings reach y = 1.25 + 0.05.
+    assert float(np.max(np.asarray(state.guard_pos)[:, 1])) == pytest.approx(1.2, abs=1e-6)
+    assert scene_extent(p) == pytest.approx(max(1.25 + p.landmark_size, 0.9 + 0.3 + p.guard_size) + 0.05)
+    assert states_extent(p, [state]) >= 1.2 + 0.08
+    size = 300
+    frame = Renderer(p, size=size).draw(state)
+    # Axes are 0.93 of the height and square: 2 * extent spans 0.93 * size pixels.
+    radius_px = p.guard_size * 0.93 * size / (2 * scene_extent(p))
+    whole = p.num_guards * np.pi * radius_px**2
+    assert _colour_pixels(frame, COLOURS["guard"]) == pytest.approx(whole, rel=0.2)
+    cut = Renderer(p, size=size, extent=1.05).draw(state)  # the old frame: the top guard falls outside
+    radius_cut = p.guard_size * 0.93 * size / 2.1
+    assert _colour_pixels(cut, COLOURS["guard"]) < 0.85 * p.num_guards * np.pi * radius_cut**2

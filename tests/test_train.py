@@ -165,8 +165,16 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     # The learned policy's numbers do not depend on whether the baselines are played beside it.
     alone = evaluate_run(run_dir, episodes=5)
     assert alone["policies"]["learned"] == out["policies"]["learned"]
-    # noop is the zero action: its local return on shopping_mall starts every guard in the band.
     assert out["policies"]["noop"]["local_return"]["mean"] <= 0.0
+
+    from PIL import Image
+
+    gif = tmp_path / "learned.gif"
+    main(["render", "--run", run_dir, "--seed-index", "1", "--out", str(gif), "--size", "120"])
+    with Image.open(gif) as frames:
+        assert frames.size == (120, 120) and frames.n_frames == 26
+    with pytest.raises(SystemExit, match=r"seed_index must be in \[0, 2\), got 2"):
+        main(["render", "--run", run_dir, "--seed-index", "2", "--out", str(gif)])
 
 
 RESUME = dataclasses.replace(TINY, episodes=12, batch_size=16, hidden=(8,), eval_episodes=2, final_eval_episodes=2,

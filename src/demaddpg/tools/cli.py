@@ -215,6 +215,24 @@ def learned_policy_of_run(run_dir: str, seed_index: int = 0):
     return make_env(config), learned_policy(trainer.spec, actors), f"{config.algo_label} seed {seed_index}"
 
 
+def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index: int = 0) -> None:
+    """Why a DE-MADDPG run's guards do (not) protect: critic calibration against Monte-Carlo returns,
+    whether Q_g ranks greedy's blocking above noop, actor-gradient sizes, and how controllable the
+    threat is under each occlusion rule. Writes diagnosis.json into the run directory.
+
+    Args:
+        run_dir: Run directory written by `demaddpg train`.
+        episodes: Evaluation episodes the diagnosis is computed on.
+        seed_index: Which of the run's seeds (0-based).
+    """
+    from demaddpg.tools.diagnose import diagnose_run, format_diagnosis
+
+    try:
+        print(format_diagnosis(diagnose_run(run_dir, episodes=episodes, seed_index=seed_index)))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
 def main(args: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if args is None else args)
     tyro.extras.subcommand_cli_from_dict(
@@ -224,6 +242,7 @@ def main(args: list[str] | None = None) -> None:
             "bench": bench,
             "demo": demo,
             "render": render,
+            "diagnose": diagnose,
         },
         args=args,
     )
