@@ -10,6 +10,7 @@ import tyro
 
 from demaddpg.tools.bench import EnvBench, run_env_bench
 from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
+from demaddpg.tools.fidelity import Fidelity
 from demaddpg.training.config import PRESETS, TrainConfig
 
 
@@ -233,6 +234,19 @@ def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index
         raise SystemExit(f"error: {error}")
 
 
+def fidelity(config: Annotated[Fidelity, tyro.conf.arg(name="")] = Fidelity()) -> None:
+    """Train (or resume) the grid scenes x options x algorithms and report learned guards beside noop and greedy.
+
+    Writes fidelity.md and one learning-curve PNG per scene into --report.
+    """
+    from demaddpg.tools.fidelity import fidelity as run_fidelity
+
+    try:
+        print(run_fidelity(config))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
 def main(args: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if args is None else args)
     tyro.extras.subcommand_cli_from_dict(
@@ -243,6 +257,7 @@ def main(args: list[str] | None = None) -> None:
             "demo": demo,
             "render": render,
             "diagnose": diagnose,
+            "fidelity": fidelity,
         },
         args=args,
     )

@@ -148,6 +148,22 @@ def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, m
     return path
 
 
+def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | None = None) -> str:
+    """Train `config` in the fixed directory `run_dir`: from scratch when it holds no run, else resumed
+    from its checkpoint (ValueError if the saved config differs), and left alone when finished.
+    For grids of runs whose directory names say what they are."""
+    trainer_config = make_trainer(config, env_fn).config if not os.path.isfile(os.path.join(run_dir, rundir.CONFIG)) else None
+    if trainer_config is None:
+        saved = rundir.read_config(run_dir)
+        wanted = resolve(dataclasses.replace(config, run_root=saved.run_root, progress=saved.progress))
+        if wanted != saved:
+            raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
+        return resume_run(run_dir, env_fn, progress_bar=config.progress)
+    os.makedirs(run_dir, exist_ok=True)
+    rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(trainer_config))
+    return resume_run(run_dir, env_fn)
+
+
 def resume_run(run_dir: str, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None,
                progress_bar: bool | None = None) -> str:
     """Continue the interrupted run in `run_dir` from its last checkpoint (from the start when it
