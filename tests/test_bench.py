@@ -36,7 +36,8 @@ def test_cli_bench_env(capsys):
 
 
 def test_demo_table_and_gifs(tmp_path, capsys):
-    rows = demo(out_dir=tmp_path, episodes=8, scenarios=("pie_in_the_face",), gifs=True)
+    rows = demo(out_dir=tmp_path, episodes=8, scenarios=("pie_in_the_face",), gifs=True, train_episodes=0,
+                learned=tmp_path / "none")
     assert [r["policy"] for r in rows] == ["noop", "random", "greedy"]
     for r in rows:
         assert -25.0 <= r["global_return"][0] <= 0.0

@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from demaddpg.algos.common import central_inputs, local_inputs, policy_actions
+from demaddpg.algos.common import central_inputs, policy_actions
 from demaddpg.algos.networks import critic_apply
 from demaddpg.envs import threat
 from demaddpg.envs.heuristics import greedy_actions
+from demaddpg.tools import diagnose as diagnose_mod
 from demaddpg.tools.diagnose import (
     DIAGNOSIS, HORIZON, RADII, collect, diagnose_run, diagnosis_key, discounted_returns, episode_keys,
     format_diagnosis, summarise,
@@ -36,10 +37,20 @@ def diagnosed(tmp_path_factory, fast_compile):
         algo="de_maddpg", td3=True, scenario="shopping_mall", seeds=1, episodes=8, num_envs=2, batch_size=32,
         hidden=(16,), eval_every=8, eval_episodes=2, final_eval_episodes=2, learning_starts=50, progress=False,
         run_root=str(root)))
-    report = diagnose_run(run_dir, episodes=EPISODES)
+    seen = []
+
+    def spy(*args):  # keeps the per-step arrays diagnose_run summarised (one compilation, not two)
+        seen.append(collect(*args))
+        return seen[-1]
+
+    diagnose_mod.collect = spy
+    try:
+        report = diagnose_run(run_dir, episodes=EPISODES)
+    finally:
+        diagnose_mod.collect = collect
+    (arrays,) = seen
     trainer, learners = load_run_learner(run_dir)
     learner = jax.tree.map(lambda x: jnp.asarray(x[0]), learners)
-    arrays = collect(trainer, learner, diagnosis_key(trainer.config, 0), EPISODES, HORIZON)
     return dict(run_dir=run_dir, report=report, trainer=trainer, learner=learner, arrays=arrays,
                 env=make_env(trainer.config))
 
@@ -73,8 +84,9 @@ def test_report_is_strict_json_written_to_run_dir(diagnosed):
     assert not [f for f in os.listdir(diagnosed["run_dir"]) if f.endswith(".tmp")]
 
 
-def test_report_equals_summary_of_the_same_episodes(diagnosed):
-    """diagnose_run plays exactly the episodes of diagnosis_key(config, 0)."""
+def test_report_equals_summary_of_its_episodes(diagnosed):
+    """The report is the summary of the per-step arrays (which the hand-rollout tests below
+    replay from diagnosis_key(config, 0))."""
     d = diagnosed
     summary = summarise(d["arrays"], d["trainer"].spec, d["trainer"].config.gamma, d["env"].max_steps)
     assert json.dumps(summary, sort_keys=True) == json.dumps({k: d["report"][k] for k in summary}, sort_keys=True)
@@ -234,3 +246,32 @@ def test_run_without_params_or_bad_seed_raises(diagnosed, tmp_path):
     assert not (bare / DIAGNOSIS).exists()
     with pytest.raises(ValueError, match="seed_index"):
         diagnose_run(diagnosed["run_dir"], episodes=2, seed_index=1)
+
+
+def test_baseline_agent_critics(tmp_path):
+    """A centralised baseline (untrained maddpg): per-agent critics against the entangled return,
+    ∇_{a_i} Q_i,1 by direct jax.grad, no global-critic sections."""
+    from demaddpg.algos import baselines
+    from demaddpg.training import make_trainer
+
+    trainer = make_trainer(TrainConfig(algo="maddpg", scenario="shopping_mall", hidden=(16,), batch_size=32,
+                                       progress=False, run_root=str(tmp_path)))
+    spec, env = trainer.spec, make_env(trainer.config)
+    learner = baselines.init(spec, jax.random.key(3))
+    key = jax.random.key(5)
+    arrays = collect(trainer, learner, key, 2, env.max_steps)
+    result = summarise(arrays, spec, trainer.config.gamma, env.max_steps)
+    assert result["ranking"] is None and set(result["calibration"]) == {"agent"}
+    json.dumps(result, allow_nan=False)
+    assert "Not applicable" in format_diagnosis(result)
+    G = discounted_returns(arrays["r_total"], arrays["terminated"], trainer.config.gamma)
+    assert result["calibration"]["agent"]["mean_G"] == pytest.approx(float(G.mean()), rel=1e-5)
+    assert np.all(arrays["r_total"] == env.alpha * arrays["r_global"][..., None] + (1 - env.alpha) * arrays["r_local"])
+    e, t, i = 1, 4, 3
+    state = jax.tree.map(lambda x: jnp.asarray(x[e, t]), arrays["states"])
+    obs = jnp.asarray(arrays["obs"][e, t])
+    a = policy_actions(spec, learner.actors, obs)
+    critic = jax.tree.map(lambda x: x[i, 0], learner.critics)
+    q_i = lambda ai: critic_apply(spec.critic_model, critic, central_inputs(spec, obs, a.at[i].set(ai), env.goal(state)))
+    assert arrays["q_agent"][e, t, i] == pytest.approx(float(q_i(a[i])), rel=1e-5, abs=1e-6)
+    assert arrays["grad_agent"][e, t, i] == pytest.approx(float(jnp.linalg.norm(jax.grad(q_i)(a[i]))), rel=1e-4)

@@ -143,19 +143,26 @@ def bench(
 
 
 def demo(
-    out_dir: str = "demo", episodes: int = 256, seed: int = 0, gifs: bool = True
+    out_dir: str = "demo", episodes: int = 256, seed: int = 0, gifs: bool = True, train_episodes: int = 600,
+    learned: str = "results/learned",
 ) -> None:
-    """Compare the scripted policies (noop, random, greedy) on every scenario; one greedy GIF each.
+    """The scripted policies on every scenario (one greedy GIF each), a live DE-MADDPG run, and the
+    committed learned guards beside noop and greedy (with a GIF).
 
     Args:
-        out_dir: Where demo_table.md and the GIFs go.
+        out_dir: Where demo_table.md, the runs and the GIFs go.
         episodes: Episodes per scenario and policy (the same keys for every policy).
         seed: Seed of the episode keys.
-        gifs: Write one greedy GIF per scenario.
+        gifs: Write the GIFs.
+        train_episodes: Episodes of the live DE-MADDPG training run (0: skip it).
+        learned: Directory of the committed learned policy (actors.msgpack, config.json).
     """
-    from demaddpg.demo import demo as run_demo
+    from pathlib import Path
 
-    run_demo(out_dir=out_dir, episodes=episodes, seed=seed, gifs=gifs)
+    from demaddpg.tools.demo import demo as run_demo
+
+    run_demo(out_dir=Path(out_dir), episodes=episodes, seed=seed, gifs=gifs, train_episodes=train_episodes,
+             learned=Path(learned))
 
 
 def render(

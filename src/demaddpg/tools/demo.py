@@ -1,7 +1,11 @@
-"""`demaddpg demo` (`make demo`): the scripted policies on every scenario, and one greedy GIF each.
+"""`demaddpg demo` (`make demo`): the library's main job in a few minutes on 2 cores.
 
-Compares `noop`, `random` and `greedy` over the same episodes (common keys per scenario) and
-writes the table to `demo/demo_table.md`, the animations to `demo/<scenario>_greedy.gif`.
+1. The scripted policies `noop`, `random` and `greedy` on every scenario over the same episodes
+   (common keys per scenario): `demo/demo_table.md`, one greedy GIF per scenario.
+2. A short live DE-MADDPG (TD3+PER) training run on Shopping Mall with its progress bar, then
+   evaluated beside noop, random and greedy on the same episodes.
+3. The committed learned guards of a longer run (`results/learned/`: actors and config),
+   evaluated beside noop and greedy on the same keys and animated to `demo/learned.gif`.
 """
 
 from __future__ import annotations
@@ -65,6 +69,45 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def live_training(out_dir: Path, episodes: int, seed: int) -> dict:
+    """A short DE-MADDPG (TD3+PER) run on Shopping Mall, then `evaluate --baselines` of it."""
+    from demaddpg.training import TrainConfig, train_run
+    from demaddpg.training.evaluation import evaluate_run, format_result
+
+    config = TrainConfig(algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=1, seed=seed,
+                         episodes=episodes, learning_starts=min(10_000, episodes * 25 // 4), eval_every=max(episodes // 4, 8),
+                         final_eval_episodes=200, run_root=str(out_dir / "runs"))
+    print(f"\nLive training: DE-MADDPG (TD3+PER) on shopping_mall, {episodes} episodes, 1 seed")
+    run_dir = train_run(config)
+    result = evaluate_run(run_dir, episodes=200, baselines=True)
+    print(format_result(result))
+    return result
+
+
+def committed_policy(policy_dir: Path, out_dir: Path, episodes: int, seed: int, gifs: bool) -> list[dict] | None:
+    """The committed learned guards beside noop and greedy on the same keys, and their GIF."""
+    from demaddpg.tools.learned import load_policy
+
+    if not (policy_dir / "actors.msgpack").is_file():
+        print(f"\n(no committed policy under {policy_dir}: skipped)")
+        return None
+    env, learned, config = load_policy(str(policy_dir))
+    key = jax.random.fold_in(jax.random.key(seed), 1000)
+    rows = []
+    for name, policy in (("learned", learned), ("noop", policy_fn("noop")), ("greedy", policy_fn("greedy"))):
+        stats = jax.tree.map(np.asarray, evaluate_policy(env, policy, key, episodes))
+        rows.append({"scenario": config.scenario_label, "policy": name, "episodes": episodes,
+                     **{m: mean_ci(getattr(stats, m)) for m in ("residual_threat", "unprotected_threat", "global_return",
+                                                                "local_return", "guards_in_band")}})
+    print(f"\nCommitted learned guards ({policy_dir}: {config.algo_label}, {config.episodes} episodes, "
+          f"schedule {config.schedule}) beside the scripted policies, {episodes} episodes on the same keys:")
+    print(format_table(rows))
+    if gifs:
+        render(policy=config.algo_label, episodes=1, out=out_dir / "learned.gif", seed=seed, env=env,
+               policy_function=learned)
+    return rows
+
+
 def demo(
     out_dir: Path = Path("demo"),
     episodes: int = 256,
@@ -72,16 +115,21 @@ def demo(
     scenarios: tuple[str, ...] = SCENARIOS,
     policies: tuple[str, ...] = tuple(POLICIES),
     gifs: bool = True,
+    train_episodes: int = 600,
+    learned: Path = Path("results/learned"),
 ) -> list[dict]:
-    """Compare the scripted policies on every scenario and animate the greedy one.
+    """Compare the scripted policies on every scenario and animate the greedy one; train DE-MADDPG
+    live for a few minutes; show the committed learned guards beside noop and greedy.
 
     Args:
-        out_dir: Where the table (demo_table.md) and the GIFs go.
+        out_dir: Where the table (demo_table.md), the runs and the GIFs go.
         episodes: Episodes per scenario and policy (the same keys for every policy).
         seed: Seed of the episode keys.
         scenarios: Scenarios to run.
         policies: Scripted policies to compare (noop, random, greedy).
-        gifs: Write one greedy GIF per scenario.
+        gifs: Write one greedy GIF per scenario (and the learned guards').
+        train_episodes: Episodes of the live DE-MADDPG run (0: skip it).
+        learned: Directory of the committed policy (actors.msgpack + config.json).
     """
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown:
@@ -104,5 +152,8 @@ def demo(
     if gifs:
         for scenario in scenarios:
             render(scenario=scenario, policy="greedy", episodes=1, out=out_dir / f"{scenario}_greedy.gif", seed=seed)
+    if train_episodes > 0:
+        live_training(out_dir, train_episodes, seed)
+    committed_policy(Path(learned), out_dir, episodes, seed, gifs)
     print(f"demo done in {time.perf_counter() - start:.0f} s; table in {out_dir / 'demo_table.md'}")
     return rows
