@@ -33,10 +33,11 @@ EPISODES = 4
 @pytest.fixture(scope="module")
 def diagnosed(tmp_path_factory, fast_compile):
     root = tmp_path_factory.mktemp("diag")
+    # test_train's TINY config: its compiled programs come from the shared XLA cache.
     run_dir = train_run(TrainConfig(
-        algo="de_maddpg", td3=True, scenario="shopping_mall", seeds=1, episodes=8, num_envs=2, batch_size=32,
-        hidden=(16,), eval_every=8, eval_episodes=2, final_eval_episodes=2, learning_starts=50, progress=False,
-        run_root=str(root)))
+        algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
+        hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
+        progress=False, run_root=str(root)))
     seen = []
 
     def spy(*args):  # keeps the per-step arrays diagnose_run summarised (one compilation, not two)
@@ -245,7 +246,7 @@ def test_run_without_params_or_bad_seed_raises(diagnosed, tmp_path):
         diagnose_run(str(bare), episodes=2)
     assert not (bare / DIAGNOSIS).exists()
     with pytest.raises(ValueError, match="seed_index"):
-        diagnose_run(diagnosed["run_dir"], episodes=2, seed_index=1)
+        diagnose_run(diagnosed["run_dir"], episodes=2, seed_index=2)
 
 
 def test_baseline_agent_critics(tmp_path):

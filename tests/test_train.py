@@ -20,8 +20,10 @@ from demaddpg.training.schedule import make_plan
 
 TINY = TrainConfig(
     algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
-    hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, progress=False,
+    hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
+    progress=False,
 )
+"""One config for every trained test (the replay of 150 slots wraps around): compiled once per session."""
 
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
@@ -108,8 +110,8 @@ def test_same_seed_same_metrics_and_seeds_differ(tiny_trainer):
     assert last["global_return"][0] != last["global_return"][1]
     actors = a.state.learner.actors["params"]["output"]["kernel"]
     assert not np.array_equal(actors[0], actors[1])
-    # 8 episodes x 25 steps per seed, all in the buffer; training phases happened.
-    assert np.all(np.asarray(a.state.buffer.size) == 200)
+    # 8 episodes x 25 steps per seed went through the 150-slot buffer; training phases happened.
+    assert np.all(np.asarray(a.state.buffer.size) == 150)
     assert np.isfinite(a.history[0]["actor_loss"]).all()
     # 8 episodes of 2 envs = 4 phases of 8 global and 4 local + actor steps (the first phase: 50 stored).
     count = lambda opt: np.asarray(opt[1][0].count)
@@ -120,9 +122,9 @@ def test_same_seed_same_metrics_and_seeds_differ(tiny_trainer):
 
 
 def test_run_directory_and_evaluate(tmp_path, capsys):
-    config = dataclasses.replace(TINY, algo="maddpg", td3=False, per=False, seeds=2, run_root=str(tmp_path))
+    config = dataclasses.replace(TINY, run_root=str(tmp_path))
     run_dir = train_run(config)
-    assert os.path.basename(run_dir).startswith("shopping_mall__maddpg__")
+    assert os.path.basename(run_dir).startswith("shopping_mall__de_maddpg+td3+per__")
     files = set(os.listdir(run_dir))
     assert {"config.json", "metrics.csv", "params.msgpack", "final_eval.json", "checkpoint.msgpack", "tensorboard"} <= files
     assert os.listdir(os.path.join(run_dir, "tensorboard"))
@@ -177,9 +179,8 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
         main(["render", "--run", run_dir, "--seed-index", "2", "--out", str(gif)])
 
 
-RESUME = dataclasses.replace(TINY, episodes=12, batch_size=16, hidden=(8,), eval_episodes=2, final_eval_episodes=2,
-                             buffer_size=250)
-"""Three chunks; the replay (250 < 300 transitions) wraps around in the last, so its ring and sum-tree are exercised."""
+RESUME = dataclasses.replace(TINY, episodes=12)
+"""Three chunks; the replay (150 < 300 transitions) wraps around, so its ring and sum-tree are exercised."""
 
 
 def _plain(tree):
@@ -224,7 +225,7 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     jax.tree.map(np.testing.assert_array_equal, _plain(saved.state), _plain(whole.state))
     _, learner = load_run_learner(run_dir)
     jax.tree.map(np.testing.assert_array_equal, _plain(learner), _plain(whole.state.learner))
-    assert int(np.asarray(saved.state.buffer.size)[0]) == 250
+    assert int(np.asarray(saved.state.buffer.size)[0]) == 150
     expected = [row for h in whole.history for row in metric_rows(h, config.seeds, 0.0)]
     for row in expected:
         row.pop("wall_time")
