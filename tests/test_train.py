@@ -178,6 +178,27 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     with pytest.raises(SystemExit, match=r"seed_index must be in \[0, 2\), got 2"):
         main(["render", "--run", run_dir, "--seed-index", "2", "--out", str(gif)])
 
+    # A committed policy (actors of one seed) plays exactly as it did inside its run.
+    from demaddpg.tools.demo import committed_policy
+    from demaddpg.tools.learned import export_policy
+
+    policy_dir = tmp_path / "learned"
+    export_policy(run_dir, str(policy_dir), seed_index=1)
+    assert sorted(os.listdir(policy_dir)) == ["actors.msgpack", "config.json"]
+    rows = committed_policy(policy_dir, tmp_path, episodes=4, seed=0, gifs=False)
+    assert [r["policy"] for r in rows] == ["learned", "noop", "greedy"]
+    from demaddpg.envs.rollout import evaluate_policy
+    from demaddpg.tools.learned import load_policy
+    from demaddpg.training.collectors import learned_policy
+
+    env, policy, _ = load_policy(str(policy_dir))
+    _, learner = load_run_learner(run_dir)
+    trainer = make_trainer(TINY)
+    in_run = learned_policy(trainer.spec, jax.tree.map(lambda x: x[1], learner.actors))
+    key = jax.random.fold_in(jax.random.key(0), 1000)
+    np.testing.assert_allclose(rows[0]["global_return"][0], float(evaluate_policy(env, in_run, key, 4).global_return.mean()),
+                               rtol=1e-5)
+
 
 RESUME = dataclasses.replace(TINY, episodes=12)
 """Three chunks; the replay (150 < 300 transitions) wraps around, so its ring and sum-tree are exercised."""
