@@ -187,6 +187,27 @@ def test_global_weight_scales_only_the_global_term():
     np.testing.assert_allclose(weighted, -np.sum(3.0 * np.asarray(q_global) + np.asarray(q_local)), rtol=1e-6)
 
 
+def test_value_scale_and_grad_norm_balance_divide_each_critic_by_its_own_scale():
+    spec = make_spec()
+    learner = de_init(spec, jax.random.key(4))
+    batch = random_batch(jax.random.key(5), 8)
+    own = de_maddpg.policy_actions(spec, learner.actors, batch.obs)
+    q_global, q_local = (np.asarray(q) for q in de_maddpg.critic_values(spec, learner, batch, own))  # [N, B]
+    value = de_maddpg.actor_loss(dataclasses.replace(spec, critic_balance="value-scale"), learner.actors, learner, batch)
+    expected = -np.sum(q_global.mean(-1) / (q_global.std(-1) + 1e-6) + q_local.mean(-1) / (q_local.std(-1) + 1e-6))
+    np.testing.assert_allclose(value, expected, rtol=1e-5)
+    # grad-norm: mean over the batch of |dQ/da_i| at the policy action, by direct differentiation per sample.
+    norms = np.zeros((2, N))
+    for i in range(N):
+        for b in range(8):
+            for c, pick in enumerate((0, 1)):
+                f = lambda a: de_maddpg.critic_values(spec, learner, batch, own.at[b, i].set(a))[pick][i, b]
+                norms[c, i] += np.linalg.norm(jax.grad(f)(own[b, i])) / 8
+    grad = de_maddpg.actor_loss(dataclasses.replace(spec, critic_balance="grad-norm"), learner.actors, learner, batch)
+    expected = -np.sum(q_global.mean(-1) / (norms[0] + 1e-6) + q_local.mean(-1) / (norms[1] + 1e-6))
+    np.testing.assert_allclose(grad, expected, rtol=1e-4)
+
+
 def _changed(before, after) -> list[bool]:
     return [not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(before), jax.tree.leaves(after))]
 

@@ -34,6 +34,8 @@ pytestmark = pytest.mark.usefixtures("fast_compile")
     ({"scenario": "mall"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
     ({"scenarios": "street,moon"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
     ({"schedule": "hourly"}, "per-episode, interval"),
+    ({"critic_balance": "popart"}, "none, value-scale, grad-norm"),
+    ({"algo": "maddpg", "global_weight": 5.0}, "apply to de_maddpg only"),
 ])
 def test_unknown_names_are_rejected_with_the_valid_ones(override, names):
     with pytest.raises(ValueError, match=names):

@@ -52,6 +52,8 @@ class AlgoSpec:
     target_noise_clip: float = 0.5
     global_weight: float = 1.0
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (paper: 1)."""
+    critic_balance: str = "none"
+    """de_maddpg: how the actor objective puts the two critics on one scale: none (the paper), value-scale, grad-norm."""
 
     @property
     def centralised(self) -> bool:

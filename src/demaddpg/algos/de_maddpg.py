@@ -85,20 +85,55 @@ def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, b
     return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(y)) ** 2, axis=-1))
 
 
-def actor_objectives(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition) -> tuple[jax.Array, jax.Array]:
-    """Per-agent mean over the batch of Q_g,1(s, a_1..π_i(o_i)..a_N) and of Q_l,i(o_i, π_i(o_i)): ([N], [N])."""
-    own = policy_actions(spec, actors, batch.obs)  # [B, N, A]
+def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Q_g,1(s, a_1..own_i..a_N) and Q_l,i(o_i, own_i) for every agent i: ([N, B], [N, B]).
+
+    own: [B, N, A] the agents' own actions; the others' come from the minibatch (eq. 2). Row i
+    depends on own[:, i] only, so gradients of the sums reach each agent's own action alone.
+    """
     joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
     q_global = jax.vmap(lambda a: critic_apply(spec.critic_model, first_twin(learner.global_critic),
-                                               central_inputs(spec, batch.obs, a, batch.goal)))(joint)  # [N, B]
-    q_local = apply_local(spec, learner.local_critics, local_inputs(spec, batch.obs, own, batch.goal))  # [N, B]
+                                               central_inputs(spec, batch.obs, a, batch.goal)))(joint)
+    q_local = apply_local(spec, learner.local_critics, local_inputs(spec, batch.obs, own, batch.goal))
+    return q_global, q_local
+
+
+def actor_objectives(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition) -> tuple[jax.Array, jax.Array]:
+    """Per-agent means over the batch of Q_g,1 and Q_l,i at the agents' policy actions: ([N], [N])."""
+    q_global, q_local = critic_values(spec, learner, batch, policy_actions(spec, actors, batch.obs))
     return q_global.mean(-1), q_local.mean(-1)
 
 
+def balance_scales(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.Array,
+                   q_global: jax.Array, q_local: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Per-agent divisors ([N], [N], no gradient) that put the two critics on one scale in the actor objective.
+
+    `weight` / `none`: 1 and 1 (the global term is then weighted by `global_weight`);
+    `value-scale`: each critic's spread over the minibatch, sd_B(Q) (PopArt-like: values in units of their own spread);
+    `grad-norm`: each critic's mean action-gradient size, mean_B ‖∇_{a_i} Q‖ at a_i = π_i(o_i).
+    """
+    if spec.critic_balance == "value-scale":
+        scales = (q_global.std(-1) + 1e-6, q_local.std(-1) + 1e-6)
+    elif spec.critic_balance == "grad-norm":
+        grad_global = jax.grad(lambda a: critic_values(spec, learner, batch, a)[0].sum())(own)  # [B, N, A]
+        grad_local = jax.grad(lambda a: critic_values(spec, learner, batch, a)[1].sum())(own)
+        norm = lambda g: jnp.linalg.norm(g, axis=-1).mean(0) + 1e-6  # [N]
+        scales = (norm(grad_global), norm(grad_local))
+    else:
+        ones = jnp.ones((spec.num_agents,))
+        scales = (ones, ones)
+    return jax.tree.map(jax.lax.stop_gradient, scales)
+
+
 def actor_loss(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition) -> jax.Array:
-    """−Σ_i (w Q_g,1 + Q_l,i): agent i's term depends on actor i only, so one gradient serves all (eq. 2, w = 1)."""
-    q_global, q_local = actor_objectives(spec, actors, learner, batch)
-    return -jnp.sum(spec.global_weight * q_global + q_local)
+    """−Σ_i mean_B (w Q_g,1 / c_g,i + Q_l,i / c_l,i): eq. 2 with w = 1, c = 1 (`critic_balance="none"`).
+
+    Agent i's term depends on actor i only, so one gradient serves all.
+    """
+    own = policy_actions(spec, actors, batch.obs)
+    q_global, q_local = critic_values(spec, learner, batch, own)
+    c_global, c_local = balance_scales(spec, learner, batch, own, q_global, q_local)
+    return -jnp.sum(spec.global_weight * q_global.mean(-1) / c_global + q_local.mean(-1) / c_local)
 
 
 def global_critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weights: jax.Array, key: jax.Array):

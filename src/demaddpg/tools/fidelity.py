@@ -38,9 +38,11 @@ OPTIONS: dict[str, dict] = {
     "interval": {"schedule": "interval"},
     "noise-0.3": {"exploration_noise": 0.3},
     "global-weight-5": {"global_weight": 5.0},
+    "value-scale": {"critic_balance": "value-scale"},
+    "grad-norm": {"critic_balance": "grad-norm"},
 }
-"""Named algorithm options tried against the paper's reading (`paper`); `global-weight-*` apply to de_maddpg only."""
-DE_MADDPG_ONLY = ("global_weight",)
+"""Named algorithm options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only."""
+DE_MADDPG_ONLY = ("global_weight", "critic_balance")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from demaddpg.envs import SCENARIOS
 ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
 SCHEDULES = ("per-episode", "interval")
+CRITIC_BALANCES = ("none", "value-scale", "grad-norm")
 
 PIE_EPISODES = 10_000
 """Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
@@ -92,6 +93,8 @@ class TrainConfig:
     """interval schedule: environment steps between two actor steps (de_maddpg: local critics + actors; baselines: actor, after policy_delay critic steps) (per env)."""
     global_weight: float = 1.0
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (the paper: 1)."""
+    critic_balance: Literal["none", "value-scale", "grad-norm"] = "none"
+    """de_maddpg: scale of each critic in the actor objective: none (the paper: Q_g,1 + Q_l,i), value-scale (each divided by its minibatch spread), grad-norm (each divided by its mean action-gradient size)."""
     policy_delay: int = 2
     """Critic steps per actor step of matd3 and of baselines with --td3 (TD3's delayed policy update)."""
     per_alpha: float = 0.6
@@ -193,6 +196,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown algorithm {config.algo!r}; valid algorithms: {', '.join(ALGOS)}")
     if config.preset not in PRESETS:
         raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
+    if config.critic_balance not in CRITIC_BALANCES:
+        raise ValueError(f"unknown critic_balance {config.critic_balance!r}; valid: {', '.join(CRITIC_BALANCES)}")
+    if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
+        raise ValueError("--critic-balance and --global-weight apply to de_maddpg only (its two critics)")
     if config.schedule not in SCHEDULES:
         raise ValueError(f"unknown schedule {config.schedule!r}; valid schedules: {', '.join(SCHEDULES)}")
     if config.env:

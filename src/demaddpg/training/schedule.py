@@ -134,5 +134,5 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         critic_steps=plan.critic_steps, actor_steps=plan.actor_steps, batch_size=config.batch_size,
         gamma=config.gamma, tau=config.tau, actor_lr=config.actor_lr, critic_lr=config.critic_lr,
         grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
-        global_weight=config.global_weight,
+        global_weight=config.global_weight, critic_balance=config.critic_balance,
     )
