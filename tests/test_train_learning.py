@@ -57,13 +57,16 @@ def test_local_return_beats_random_on_shopping_mall():
     assert learned_local > random_local + 0.3 * abs(random_local), (learned_local, random_local)
 
 
-def test_global_return_beats_noop_on_easy_scene():
+def test_global_return_beats_noop_on_easy_scene_across_seeds():
     # PER and wider exploration noise: the global reward only changes in a thin blocking region.
     config = dataclasses.replace(BASE, scenario="shopping_mall", per=True, exploration_noise=0.3, episodes=800,
-                                 eval_every=160, env_overrides=EASY_SCENE)
+                                 eval_every=160, env_overrides=EASY_SCENE, seeds=3)
     result = train(make_trainer(config), jax.random.key(0))
     env = make_env(config)
     noop_global, _ = rollout_returns(env, lambda k, obs: jnp.zeros((env.num_agents, 2)), jax.random.key(1))
-    learned_global = float(result.final_eval["global_return"][0])
     assert noop_global < -0.5, noop_global  # the scene really threatens the VIP when nobody moves
-    assert learned_global > 0.5 * noop_global, (learned_global, noop_global)
+    # Every training seed beats standing still, and the mean margin is many standard errors (over seeds) wide.
+    gain = np.asarray(result.final_eval["global_return"], np.float64) - noop_global
+    standard_error = gain.std(ddof=1) / np.sqrt(gain.size)
+    assert np.all(gain > 0) and gain.mean() > 4 * standard_error, (gain, standard_error)
+    assert gain.mean() > 0.5 * abs(noop_global), (gain, noop_global)
