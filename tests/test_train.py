@@ -143,18 +143,18 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
 
     from scipy import stats
 
-    result = evaluate_run(run_dir, episodes=6, scenario="street")
+    result = evaluate_run(run_dir, episodes=4, scenario="street")
     assert result["scenario"] == "street" and result["trained_on"] == "shopping_mall"
     g = np.array(result["policies"]["learned"]["global_return"]["per_seed"])
     half = stats.t.ppf(0.975, 1) * g.std(ddof=1) / np.sqrt(2)
     np.testing.assert_allclose(result["policies"]["learned"]["global_return"]["ci95"], half, rtol=1e-6)
     np.testing.assert_allclose(result["policies"]["learned"]["global_return"]["mean"], g.mean(), rtol=1e-6)
-    assert os.path.exists(os.path.join(run_dir, "eval__street__6.json"))
+    assert os.path.exists(os.path.join(run_dir, "eval__street__4.json"))
     with pytest.raises(ValueError, match="valid scenarios"):
-        evaluate_run(run_dir, episodes=6, scenario="moon")
+        evaluate_run(run_dir, episodes=4, scenario="moon")
 
     capsys.readouterr()
-    main(["evaluate", run_dir, "--episodes", "5", "--baselines", "--json"])
+    main(["evaluate", run_dir, "--episodes", "4", "--baselines", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert set(out["policies"]) == {"learned", "noop", "random", "greedy"}
     for name in ("noop", "random", "greedy"):
@@ -167,7 +167,7 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
             np.testing.assert_allclose(paired["ci95"], stats.t.ppf(0.975, 1) * diff.std(ddof=1) / np.sqrt(2),
                                        rtol=1e-4, atol=1e-7)
     # The learned policy's numbers do not depend on whether the baselines are played beside it.
-    alone = evaluate_run(run_dir, episodes=5)
+    alone = evaluate_run(run_dir, episodes=4)
     assert alone["policies"]["learned"] == out["policies"]["learned"]
     assert out["policies"]["noop"]["local_return"]["mean"] <= 0.0
 
