@@ -267,3 +267,28 @@ def test_summary_stats_of_one_seed_has_no_ci_and_is_strict_json():
     json.dumps(one, allow_nan=False)
     two = summary_stats([1.0, 3.0])  # t_{0.975, 1} · s / √2 with s = √2
     assert two["ci95"] == pytest.approx(12.706204736, rel=1e-6)
+
+
+def test_ou_exploration_noise_follows_its_recursion_and_gaussian_is_fresh_each_step():
+    from demaddpg.algos.common import policy_actions
+    from demaddpg.training.collectors import explore
+
+    config = resolve(dataclasses.replace(TINY, exploration="ou", exploration_noise=0.2, ou_theta=0.15))
+    trainer = make_trainer(config)
+    actors = jax.jit(trainer.init)(jax.random.key(0)).learner.actors
+    actors = jax.tree.map(lambda x: x[0], actors)
+    obs = jax.random.normal(jax.random.key(1), (2, 4, 34))  # [E, N, O]
+    policy = np.asarray(policy_actions(trainer.spec, actors, obs))
+    key, noise, expected = jax.random.key(2), np.zeros((2, 4, 2)), np.zeros((2, 4, 2))
+    for _ in range(3):
+        draws = jax.random.split(key, 3)
+        expected = 0.85 * expected + 0.2 * np.asarray(jax.random.normal(draws[2], (2, 4, 2)))
+        actions, key, noise = explore(trainer.spec, config, actors, obs, key, False, noise)
+        np.testing.assert_allclose(noise, expected, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(actions, np.clip(policy + expected, -1, 1), rtol=1e-5, atol=1e-6)
+    gaussian = dataclasses.replace(config, exploration="gaussian")
+    _, _, fresh = explore(trainer.spec, gaussian, actors, obs, key, False, noise)
+    np.testing.assert_allclose(fresh, 0.2 * np.asarray(jax.random.normal(jax.random.split(key, 3)[2], (2, 4, 2))),
+                               rtol=1e-5, atol=1e-6)
+    uniform, _, _ = explore(trainer.spec, config, actors, obs, key, True, noise)
+    assert np.all(np.abs(uniform) <= 1) and not np.allclose(uniform, np.clip(policy + noise, -1, 1))

@@ -37,6 +37,7 @@ OPTIONS: dict[str, dict] = {
     "paper": {},
     "interval": {"schedule": "interval"},
     "noise-0.3": {"exploration_noise": 0.3},
+    "ou-noise": {"exploration": "ou", "exploration_noise": 0.2},
     "global-weight-5": {"global_weight": 5.0},
     "value-scale": {"critic_balance": "value-scale"},
     "grad-norm": {"critic_balance": "grad-norm"},

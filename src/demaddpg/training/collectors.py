@@ -42,14 +42,21 @@ def make_replay(config: TrainConfig, spec: AlgoSpec, capacity: int) -> Replay:
     return uniform_replay(capacity, spec.batch_size)
 
 
-def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: jax.Array, acting_randomly):
-    """Exploration actions of one seed -> (actions, key): uniform in [-1, 1]² while acting at random
-    (before learning_starts), else the policy plus N(0, σ) clipped to [-1, 1]. obs: [..., N, O]."""
+def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: jax.Array, acting_randomly,
+            noise: jax.Array):
+    """Exploration actions of one seed -> (actions, key, noise): uniform in [-1, 1]² while acting at
+    random (before learning_starts), else the policy plus noise, clipped to [-1, 1]. obs: [..., N, O].
+
+    `gaussian` noise is N(0, σ) afresh every step; `ou` noise is an Ornstein-Uhlenbeck process
+    n <- (1 − θ) n + σ N(0, 1) carried in `noise` ([..., N, A], zero at each episode's start), whose
+    steps persist, so a guard drifts to new places instead of jittering around its policy's path."""
     key, k_random, k_noise = jax.random.split(key, 3)
     policy = policy_actions(spec, actors, obs)
-    noisy = jnp.clip(policy + config.exploration_noise * jax.random.normal(k_noise, policy.shape), -1.0, 1.0)
+    step = config.exploration_noise * jax.random.normal(k_noise, policy.shape)
+    noise = (1.0 - config.ou_theta) * noise + step if config.exploration == "ou" else step
+    noisy = jnp.clip(policy + noise, -1.0, 1.0)
     uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
-    return jnp.where(acting_randomly, uniform, noisy), key
+    return jnp.where(acting_randomly, uniform, noisy), key, noise
 
 
 def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay: Replay) -> Callable:
@@ -130,6 +137,8 @@ class EnvCarry:
     """[E] running global return of the current episodes."""
     return_local: jax.Array
     """[E] running local return (Σ_i r_l,i) of the current episodes."""
+    noise: jax.Array
+    """[E, N, A] exploration-noise state (Ornstein-Uhlenbeck; unused by Gaussian noise)."""
 
 
 def learned_policy(spec: AlgoSpec, actors):
@@ -161,7 +170,7 @@ def jax_trainer(config: TrainConfig) -> Trainer:
         k_init, k_reset = jax.random.split(streams.stream(seed_key, streams.INIT))
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, e))
         example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
-        carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)))
+        carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)), jnp.zeros((e, env.num_agents, env.action_dim)))
         return (algo.init(spec, k_init), replay.init(example), streams.stream(seed_key, streams.TRAIN),
                 streams.stream(seed_key, streams.EVAL), carry)
 
@@ -175,7 +184,7 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
         def step(state, _):
             carry, key = state
-            actions, key = explore(spec, config, actors, carry.obs, key, acting_randomly)
+            actions, key, noise = explore(spec, config, actors, carry.obs, key, acting_randomly, carry.noise)
             key, k_env = jax.random.split(key)
             goal = jax.vmap(env.goal)(carry.env_state)
             obs, env_state, reward, done, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, e),
@@ -188,7 +197,8 @@ def jax_trainer(config: TrainConfig) -> Trainer:
             ret_g = carry.return_global + reward.global_
             ret_l = carry.return_local + reward.local.sum(-1)
             ended = done.episode_over
-            carry = EnvCarry(env_state, obs, jnp.where(ended, 0.0, ret_g), jnp.where(ended, 0.0, ret_l))
+            carry = EnvCarry(env_state, obs, jnp.where(ended, 0.0, ret_g), jnp.where(ended, 0.0, ret_l),
+                             jnp.where(ended[:, None, None], 0.0, noise))
             return (carry, key), (transition, ended, ret_g * ended, ret_l * ended)
 
         (carry, key), (transitions, ended, ret_g, ret_l) = jax.lax.scan(step, (carry, key), None,
@@ -246,8 +256,8 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
     algo = algorithm(config.algo)
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = jax.jit(make_store_and_train(config, plan, spec, replay), donate_argnums=0)
-    act = jax.jit(jax.vmap(lambda actors, obs, key, random: explore(spec, config, actors, obs, key, random),
-                           in_axes=(0, 0, 0, None)))
+    act = jax.jit(jax.vmap(lambda actors, obs, key, random, noise: explore(spec, config, actors, obs, key, random, noise),
+                           in_axes=(0, 0, 0, None, 0)))
     deterministic = jax.jit(lambda actors, obs: policy_actions(spec, actors, obs))
     goal = np.ones((g,), np.float32)
 
@@ -283,6 +293,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
             s, e = divmod(i, e_count)
             obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
         t_in_episode = np.zeros((s_count, e_count), np.int64)
+        noise = jnp.zeros((s_count, e_count, n, a))
         return_g, return_l = np.zeros((s_count, e_count)), np.zeros((s_count, e_count))
         finished, sum_g, sum_l = np.zeros(s_count), np.zeros(s_count), np.zeros(s_count)
         losses, trained_phases = {}, 0
@@ -292,7 +303,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
                 ("obs", (n, o)), ("actions", (n, a)), ("reward_global", ()), ("reward_local", (n,)),
                 ("next_obs", (n, o)), ("terminated", ()))}
             for t in range(plan.segment_steps):
-                actions, keys = act(state.learner.actors, obs, state.key, acting_randomly)
+                actions, keys, noise = act(state.learner.actors, obs, state.key, acting_randomly, noise)
                 state = state.replace(key=keys)
                 actions = np.asarray(actions)
                 fields["obs"][t], fields["actions"][t] = obs, actions
@@ -312,6 +323,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
                         sum_g[s] += return_g[s, e]
                         sum_l[s] += return_l[s, e]
                         return_g[s, e] = return_l[s, e] = t_in_episode[s, e] = 0
+                        noise = noise.at[s, e].set(0.0)
                         obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
             # [T, S, E, ...] -> [S, T * E, ...]: time-major within a segment, as the JAX collector stores it.
             flat = {f: np.swapaxes(v, 0, 1).reshape((s_count, -1) + v.shape[3:]) for f, v in fields.items()}

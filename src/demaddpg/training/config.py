@@ -71,8 +71,12 @@ class TrainConfig:
     """Gradient-norm clip, per network (each agent's actor and each critic separately)."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of every actor and critic (ReLU)."""
+    exploration: Literal["gaussian", "ou"] = "gaussian"
+    """Exploration noise: gaussian (N(0, σ) every step, the MADDPG lineage) or ou (Ornstein-Uhlenbeck, temporally correlated, as in DDPG's paper; reset at each episode)."""
     exploration_noise: float = 0.1
-    """Standard deviation of the Gaussian exploration noise added to actions (then clipped to [-1, 1])."""
+    """Standard deviation σ of the exploration noise's steps (actions are then clipped to [-1, 1])."""
+    ou_theta: float = 0.15
+    """Ornstein-Uhlenbeck noise: mean reversion θ per step."""
     target_noise: float = 0.2
     """TD3 target-policy smoothing: standard deviation of the noise on target actions."""
     target_noise_clip: float = 0.5
@@ -196,6 +200,8 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown algorithm {config.algo!r}; valid algorithms: {', '.join(ALGOS)}")
     if config.preset not in PRESETS:
         raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
+    if config.exploration not in ("gaussian", "ou"):
+        raise ValueError(f"unknown exploration {config.exploration!r}; valid: gaussian, ou")
     if config.critic_balance not in CRITIC_BALANCES:
         raise ValueError(f"unknown critic_balance {config.critic_balance!r}; valid: {', '.join(CRITIC_BALANCES)}")
     if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
