@@ -197,6 +197,10 @@ def test_own_env_run_resumes_exactly_and_trains_from_the_command_line(tmp_path, 
     main(["evaluate", cli_dir, "--episodes", "3", "--json"])
     result = json.loads(capsys.readouterr().out)
     assert result["episodes"] == 3 and set(result["policies"]) == {"learned"}
+    # LineEnv reports no residual threat: strict JSON says so with null, not NaN.
+    assert result["policies"]["learned"]["residual_threat"]["mean"] is None
+    with open(os.path.join(cli_dir, "final_eval.json")) as f:
+        json.loads(f.read(), parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     with pytest.raises(SystemExit, match="--env must be package.module:factory"):
         main(["train", "--env", "nowhere", "--episodes", "4", "--batch-size", "16", "--learning-starts", "20"])
     with pytest.raises(SystemExit, match="cannot import 'no_such_module'"):

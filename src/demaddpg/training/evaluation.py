@@ -94,6 +94,8 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
 
 
 def _cell(stats: dict, digits: int) -> str:
+    if stats["mean"] is None:
+        return "n/a"
     spread = "" if stats["ci95"] is None else f" ± {stats['ci95']:.{digits}f}"
     return f"{stats['mean']:.{digits}f}{spread}"
 

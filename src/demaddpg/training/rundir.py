@@ -148,10 +148,13 @@ def load_learner(path: str, template):
 
 
 def summary_stats(values) -> dict:
-    """Mean and 95% Student-t confidence half-width (`None` with one value: JSON has no NaN)."""
+    """Mean and 95% Student-t confidence half-width (`None` with one value, and None for values that
+    are not finite: the JSON stays strict)."""
     from scipy import stats
 
     values = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(values)):  # e.g. the residual threat of an own env that reports none
+        return {"mean": None, "ci95": None, "per_seed": [v if np.isfinite(v) else None for v in values.tolist()]}
     mean = float(values.mean())
     if values.size < 2:
         return {"mean": mean, "ci95": None, "per_seed": values.tolist()}
