@@ -38,11 +38,14 @@ OPTIONS: dict[str, dict] = {
     "interval": {"schedule": "interval"},
     "noise-0.3": {"exploration_noise": 0.3},
     "ou-noise": {"exploration": "ou", "exploration_noise": 0.2},
+    "body-occlusion": {"occlusion": "body"},
     "global-weight-5": {"global_weight": 5.0},
     "value-scale": {"critic_balance": "value-scale"},
     "grad-norm": {"critic_balance": "grad-norm"},
 }
-"""Named algorithm options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only."""
+"""Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
+`body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
+the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule."""
 DE_MADDPG_ONLY = ("global_weight", "critic_balance")
 
 
