@@ -168,7 +168,10 @@ def write_report(f: Fidelity) -> str:
              f"Budget: {f.episodes} training episodes per seed (the paper: 20 000), learning from "
              f"{f.learning_starts} random transitions on. noop and greedy play the very same episodes as the learned "
              "policies (same keys); *Δ noop* is learned − noop on those episodes (positive: the guards protect better than "
-             "standing still).", ""]
+             "standing still). Learning curves: each point is the periodic evaluation (100 episodes per seed) whose keys change "
+             "from point to point but are shared by every cell, so the curves of one scene move together with the "
+             "difficulty of that point's episodes; the dashed and dotted lines are noop and greedy on the final "
+             "evaluation's episodes.", ""]
     for scene in f.scenes:
         lines += [f"## {scene}", "", "| option | policy | global return | local return | Δ noop (global) | residual threat |",
                   "|---|---|---:|---:|---:|---:|"]

@@ -110,7 +110,7 @@ class TrainConfig:
     per_eps: float = 1e-6
     """PER: added to |TD error| so no transition has zero priority."""
     learning_starts: int | None = None
-    """Transitions (per seed) collected with uniform random actions before learning; default batch_size * max_steps."""
+    """Transitions (per seed) collected with uniform random actions before learning; default batch_size * max_steps (a tenth of the run when that would cover it all)."""
     eval_every: int = 400
     """Episodes between two periodic deterministic evaluations (one chunk of training each; rounded to whole training phases)."""
     eval_episodes: int = 100
