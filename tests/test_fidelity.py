@@ -42,13 +42,13 @@ def test_report_tables_hold_the_cells_means_and_student_t_intervals(tmp_path):
     make_cell(f.out, "shopping_mall", "paper", "maddpg", f, [-1.5, -1.1], [-1.2, -1.0], [-0.9, -0.7], [-12.0, -8.0])
     text = write_report(f)
     half = stats.t.ppf(0.975, 1) * np.std([-1.5, -1.1], ddof=1) / np.sqrt(2)
-    assert f"| paper | maddpg | -1.30 ± {half:.2f} | -10.00 ± " in text
+    assert f"| paper | maddpg | -1.30 ± {half:.2f} | -1.50, -1.10 | -10.00 ± " in text
     paired_half = stats.t.ppf(0.975, 1) * np.std([-0.3, -0.1], ddof=1) / np.sqrt(2)
     assert f"| -0.20 ± {paired_half:.2f} |" in text
-    assert "| — | noop | -1.10 ± " in text and "| — | greedy | -0.80 ± " in text and "| 0.30 |" in text
+    assert "| paper | *noop* | -1.10 ± " in text and "| paper | *greedy* | -0.80 ± " in text and "| 0.30 |" in text
     # global-weight applies to de_maddpg only: no maddpg cell; the missing de_maddpg cells are not invented.
     assert cell_config(f, "shopping_mall", "global-weight-5", "maddpg") is None
-    assert "global-weight-5 | de_maddpg" not in text
+    assert "| global-weight-5 | de_maddpg+td3+per | (not run) |" in text and "| paper | de_maddpg+td3+per | (not run) |" in text
     assert os.path.isfile(tmp_path / "rep" / "fidelity_shopping_mall.png")
     assert command_of(f).startswith("demaddpg fidelity --out ") and "--options paper global-weight-5" in command_of(f)
 

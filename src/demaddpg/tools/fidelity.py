@@ -142,6 +142,8 @@ def command_of(f: Fidelity) -> str:
     """The command line that reproduces `f` (every field that differs from the defaults)."""
     default, parts = Fidelity(), ["demaddpg fidelity"]
     for field in dataclasses.fields(Fidelity):
+        if field.name == "train":  # the grid is restart-safe: the same command finishes or redraws it
+            continue
         value = getattr(f, field.name)
         if value != getattr(default, field.name):
             flag = "--" + field.name.replace("_", "-")
@@ -173,42 +175,49 @@ def write_report(f: Fidelity) -> str:
              "difficulty of that point's episodes; the dashed and dotted lines are noop and greedy on the final "
              "evaluation's episodes.", ""]
     for scene in f.scenes:
-        lines += [f"## {scene}", "", "| option | policy | global return | local return | Δ noop (global) | residual threat |",
-                  "|---|---|---:|---:|---:|---:|"]
-        baselines_done = False
+        lines += [f"## {scene}", "", "| option | policy | global return | per seed | local return | Δ noop (global) | residual threat |",
+                  "|---|---|---:|---:|---:|---:|---:|"]
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
         for option in f.options:
+            baselines = None
             for algo in f.algos:
                 config = cell_config(f, scene, option, algo)
                 path = os.path.join(f.out, scene, option, algo)
-                if config is None or not os.path.isfile(os.path.join(path, "metrics.csv")):
+                if config is None:
+                    continue
+                if not os.path.isfile(os.path.join(path, "metrics.csv")):
+                    lines.append(f"| {option} | {algo} | (not run) | | | | |")
                     continue
                 curves = _curves(path)
                 for ax, metric in zip(axes, ("global_return", "local_return")):
-                    mean = curves[metric].mean(1)
-                    line, = ax.plot(curves["episode"], mean, label=f"{algo} ({option})")
+                    line, = ax.plot(curves["episode"], curves[metric].mean(1), label=f"{algo} ({option})")
                     ax.fill_between(curves["episode"], curves[metric].min(1), curves[metric].max(1),
                                     color=line.get_color(), alpha=0.15)
                 if not os.path.isfile(_eval_path(f, path)):
-                    lines.append(f"| {option} | {algo} | (training) | | | |")
+                    lines.append(f"| {option} | {algo} | (training) | | | | |")
                     continue
                 with open(_eval_path(f, path)) as fh:
                     result = json.load(fh)
                 learned = result["policies"]["learned"]
-                lines.append(f"| {option} | {algo} | {_cell_text(learned['global_return'])} | "
+                per_seed = ", ".join(f"{v:.2f}" for v in learned["global_return"]["per_seed"])
+                lines.append(f"| {option} | {algo} | {_cell_text(learned['global_return'])} | {per_seed} | "
                              f"{_cell_text(learned['local_return'])} | {_cell_text(result['paired']['noop']['global_return'])} | "
                              f"{learned['residual_threat']['mean']:.4f} |")
-                if not baselines_done:
-                    baselines = result
-                    baselines_done = True
-        if baselines_done:
+                baselines = result if baselines is None else baselines
+            if baselines is None:
+                continue
+            # The scripted policies of this option's env (an env option such as body occlusion changes them too).
             noop_mean = baselines["policies"]["noop"]["global_return"]["mean"]
             for name in ("noop", "greedy"):
                 stats = baselines["policies"][name]
-                lines.append(f"| — | {name} | {_cell_text(stats['global_return'])} | {_cell_text(stats['local_return'])} | "
-                             f"{stats['global_return']['mean'] - noop_mean:.2f} | {stats['residual_threat']['mean']:.4f} |")
-                for ax, metric in zip(axes, ("global_return", "local_return")):
-                    ax.axhline(stats[metric]["mean"], ls="--" if name == "noop" else ":", color="k", lw=1, label=name)
+                per_seed = ", ".join(f"{v:.2f}" for v in stats["global_return"]["per_seed"])
+                lines.append(f"| {option} | *{name}* | {_cell_text(stats['global_return'])} | {per_seed} | "
+                             f"{_cell_text(stats['local_return'])} | {stats['global_return']['mean'] - noop_mean:.2f} | "
+                             f"{stats['residual_threat']['mean']:.4f} |")
+                if option == f.options[0]:
+                    for ax, metric in zip(axes, ("global_return", "local_return")):
+                        ax.axhline(stats[metric]["mean"], ls="--" if name == "noop" else ":", color="k", lw=1,
+                                   label=f"{name} ({option})")
         for ax, metric in zip(axes, ("global return", "local return")):
             ax.set_xlabel("episode")
             ax.set_ylabel(f"{metric} (eval, per episode)")
