@@ -207,19 +207,14 @@ def render(
 
 def learned_policy_of_run(run_dir: str, seed_index: int = 0):
     """(env, Policy, label) of seed `seed_index` of a finished run on the built-in scenarios."""
-    import jax
-
+    from demaddpg.tools.learned import seed_actors
     from demaddpg.training.collectors import learned_policy
     from demaddpg.training.config import make_env
-    from demaddpg.training.loop import load_run_learner
 
-    trainer, learner = load_run_learner(run_dir)
+    trainer, actors = seed_actors(run_dir, seed_index)
     config = trainer.config
     if config.env:
         raise ValueError(f"{run_dir} trained on an own env ({config.env}); render it with that env's own render()")
-    if not 0 <= seed_index < config.seeds:
-        raise ValueError(f"seed_index must be in [0, {config.seeds}), got {seed_index}")
-    actors = jax.tree.map(lambda x: x[seed_index], learner.actors)
     return make_env(config), learned_policy(trainer.spec, actors), f"{config.algo_label} seed {seed_index}"
 
 

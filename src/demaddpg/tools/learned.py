@@ -22,15 +22,20 @@ from demaddpg.training.loop import load_run_learner, make_trainer, state_templat
 ACTORS = "actors.msgpack"
 
 
-def export_policy(run_dir: str, out_dir: str, seed_index: int = 0) -> str:
-    """Write seed `seed_index`'s actors of a finished run and its config to `out_dir`."""
+def seed_actors(run_dir: str, seed_index: int = 0):
+    """(trainer, actors of seed `seed_index`) of a finished run (ValueError for a seed it does not have)."""
     trainer, learner = load_run_learner(run_dir)
-    if trainer.config.env:
-        raise ValueError("only runs on the built-in scenarios can be exported")
     if not 0 <= seed_index < trainer.config.seeds:
         raise ValueError(f"seed_index must be in [0, {trainer.config.seeds}), got {seed_index}")
+    return trainer, jax.tree.map(lambda x: np.asarray(x[seed_index]), learner.actors)
+
+
+def export_policy(run_dir: str, out_dir: str, seed_index: int = 0) -> str:
+    """Write seed `seed_index`'s actors of a finished run and its config to `out_dir`."""
+    trainer, actors = seed_actors(run_dir, seed_index)
+    if trainer.config.env:
+        raise ValueError("only runs on the built-in scenarios can be exported")
     os.makedirs(out_dir, exist_ok=True)
-    actors = jax.tree.map(lambda x: np.asarray(x[seed_index]), learner.actors)
     rundir.atomic_write(os.path.join(out_dir, ACTORS), serialization.to_bytes(actors))
     rundir.atomic_write(os.path.join(out_dir, rundir.CONFIG), rundir.config_to_json(trainer.config))
     return out_dir

@@ -293,7 +293,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
             s, e = divmod(i, e_count)
             obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
         t_in_episode = np.zeros((s_count, e_count), np.int64)
-        noise = jnp.zeros((s_count, e_count, n, a))
+        noise = np.zeros((s_count, e_count, n, a), np.float32)
         return_g, return_l = np.zeros((s_count, e_count)), np.zeros((s_count, e_count))
         finished, sum_g, sum_l = np.zeros(s_count), np.zeros(s_count), np.zeros(s_count)
         losses, trained_phases = {}, 0
@@ -305,7 +305,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
             for t in range(plan.segment_steps):
                 actions, keys, noise = act(state.learner.actors, obs, state.key, acting_randomly, noise)
                 state = state.replace(key=keys)
-                actions = np.asarray(actions)
+                actions, noise = np.asarray(actions), np.array(noise)
                 fields["obs"][t], fields["actions"][t] = obs, actions
                 for i, env in enumerate(envs):
                     s, e = divmod(i, e_count)
@@ -323,7 +323,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
                         sum_g[s] += return_g[s, e]
                         sum_l[s] += return_l[s, e]
                         return_g[s, e] = return_l[s, e] = t_in_episode[s, e] = 0
-                        noise = noise.at[s, e].set(0.0)
+                        noise[s, e] = 0.0
                         obs[s, e] = interface.obs_array(env.reset(seed=next_seed(s, e))[0])
             # [T, S, E, ...] -> [S, T * E, ...]: time-major within a segment, as the JAX collector stores it.
             flat = {f: np.swapaxes(v, 0, 1).reshape((s_count, -1) + v.shape[3:]) for f, v in fields.items()}

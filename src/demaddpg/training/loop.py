@@ -18,10 +18,17 @@ from typing import Callable
 import jax
 import numpy as np
 
-from demaddpg.training import rundir
+from demaddpg.training import rundir, streams
 from demaddpg.training.collectors import host_trainer, jax_trainer
 from demaddpg.training.config import TrainConfig, resolve
 from demaddpg.training.state import Trainer, TrainState
+
+
+def resolve_with(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> TrainConfig:
+    """`resolve(config)`, an own env given as `env_fn` alone named after the function."""
+    if env_fn is not None and not config.env:
+        config = dataclasses.replace(config, env=getattr(env_fn, "__name__", "own_env"))
+    return resolve(config)
 
 
 def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> Trainer:
@@ -30,9 +37,7 @@ def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None
     With `config.env` (`package.module:factory`) or `env_fn`, it trains on that own PettingZoo
     `ParallelEnv` through the host collector; otherwise on the built-in scenario(s).
     """
-    if env_fn is not None and not config.env:
-        config = dataclasses.replace(config, env=getattr(env_fn, "__name__", "own_env"))
-    config = resolve(config)
+    config = resolve_with(config, env_fn)
     if not config.env:
         return jax_trainer(config)
     if env_fn is None:
@@ -110,6 +115,11 @@ def make_train(config: TrainConfig, env_fn: Callable[[], object] | None = None) 
     return lambda key: train(trainer, key)
 
 
+def seed_key_array(config: TrainConfig) -> jax.Array:
+    """[S] per-seed keys of the run `config` describes."""
+    return streams.seed_keys(jax.random.key(config.seed), config.seeds)
+
+
 def state_template(trainer: Trainer) -> TrainState:
     """Shapes and dtypes (`jax.ShapeDtypeStruct` leaves) of the trainer's `TrainState`."""
     return jax.eval_shape(trainer.init, jax.random.key(0))
@@ -152,15 +162,14 @@ def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | N
     """Train `config` in the fixed directory `run_dir`: from scratch when it holds no run, else resumed
     from its checkpoint (ValueError if the saved config differs), and left alone when finished.
     For grids of runs whose directory names say what they are."""
-    trainer_config = make_trainer(config, env_fn).config if not os.path.isfile(os.path.join(run_dir, rundir.CONFIG)) else None
-    if trainer_config is None:
+    wanted = resolve_with(config, env_fn)
+    if os.path.isfile(os.path.join(run_dir, rundir.CONFIG)):
         saved = rundir.read_config(run_dir)
-        wanted = resolve(dataclasses.replace(config, run_root=saved.run_root, progress=saved.progress))
-        if wanted != saved:
+        if dataclasses.replace(wanted, run_root=saved.run_root, progress=saved.progress) != saved:
             raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
         return resume_run(run_dir, env_fn, progress_bar=config.progress)
     os.makedirs(run_dir, exist_ok=True)
-    rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(trainer_config))
+    rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(wanted))
     return resume_run(run_dir, env_fn)
 
 
@@ -235,13 +244,6 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
     rundir.save_learner(os.path.join(run_dir, rundir.PARAMS), result.state.learner)
     rundir.write_final_eval(run_dir, result.final_eval, trainer.env_label, config.algo_label,
                             config.final_eval_episodes, config.seeds, elapsed + time.time() - begin)
-
-
-def seed_key_array(config: TrainConfig) -> jax.Array:
-    """[S] per-seed keys of the run `config` describes."""
-    from demaddpg.training import streams
-
-    return streams.seed_keys(jax.random.key(config.seed), config.seeds)
 
 
 __all__ = ["Progress", "TrainResult", "load_checkpoint", "load_run_learner", "make_train", "make_trainer",

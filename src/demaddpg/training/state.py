@@ -9,6 +9,7 @@ from flax import struct
 
 from demaddpg.algos.common import AlgoSpec
 from demaddpg.algos.replay import ReplayState
+from demaddpg.training import streams
 from demaddpg.training.config import TrainConfig
 from demaddpg.training.schedule import Plan
 
@@ -54,7 +55,5 @@ class Trainer(NamedTuple):
 
     def final_eval(self, state: TrainState, run_key: jax.Array) -> dict:
         """Per-seed evaluation of the final policies on the FINAL_EVAL key stream -> [S] arrays."""
-        from demaddpg.training import streams
-
         keys = streams.streams(streams.seed_keys(run_key, self.config.seeds), streams.FINAL_EVAL)
         return self.evaluate(state.learner.actors, keys, self.config.final_eval_episodes)
