@@ -51,3 +51,46 @@ def test_demo_table_and_gifs(tmp_path, capsys):
     assert "| pie_in_the_face | greedy |" in table
     with pytest.raises(ValueError, match="valid policies"):
         demo(out_dir=tmp_path, episodes=8, policies=("teleport",))
+
+
+def test_matmul_flops_counts_scan_bodies_by_length_and_the_dearer_cond_branch():
+    from demaddpg.tools.bench_updates import matmul_flops
+
+    def f(x, w, flag):
+        y = jax.lax.scan(lambda c, _: (c @ w, None), x, None, length=3)[0]  # 3 x [4,5]@[5,5]
+        z = jax.lax.cond(flag, lambda: y @ jnp.ones((5, 7)), lambda: y[:, :2] @ jnp.ones((2, 7)))
+        return jnp.einsum("kbd,kdh->kbh", jnp.ones((2, 4, 5)), jnp.ones((2, 5, 3))), z  # batched: 2 x [4,5]@[5,3]
+
+    import jax.numpy as jnp
+    jaxpr = jax.make_jaxpr(f)(jnp.ones((4, 5)), jnp.ones((5, 5)), True)
+    assert matmul_flops(jaxpr) == 3 * 2 * 4 * 5 * 5 + 2 * 4 * 5 * 7 + 2 * 2 * 4 * 5 * 3
+
+
+def test_bench_updates_rows_and_phase_parts():
+    from demaddpg.tools.bench_updates import UpdatesBench, bench_updates
+
+    rows, parts = bench_updates(UpdatesBench(batch_size=32, phases=1, repeats=1, capacity=256,
+                                             variants="de_maddpg+td3+per,maddpg", breakdown=True))
+    assert [r["variant"] for r in rows] == ["de_maddpg+td3+per", "maddpg"]
+    for r in rows:
+        assert r["phases_per_s"] == pytest.approx(1e3 / r["ms_per_phase"])
+        assert r["of_matmul_rate"] == pytest.approx(r["gflop_per_s"] / r["matmul_gflop_per_s"])
+        assert r["gflop_per_phase"] > 0
+    assert [p["part"] for p in parts] == ["sample (global critic)", "global critic step", "priority update",
+                                          "sample (uniform)", "local critic + actor step"]
+    assert [p["calls_per_phase"] for p in parts] == [4, 4, 4, 2, 2]  # the paper's 4 global, 2 local steps (E = 1)
+
+
+def test_bench_train_extrapolates_from_its_measured_chunks():
+    from demaddpg.tools.bench_train import TrainBench, bench_train
+
+    # 8 chunks of 16 episodes; 48 episodes' transitions act at random: chunks 0-2 warm, 3-7 train.
+    args = TrainBench(variants="de_maddpg+td3+per", episodes=128, batch_size=32, num_envs=2, hidden=(8,),
+                      eval_every=16, learning_starts=48 * 25, train_chunks=1)
+    (row,) = bench_train(args)
+    assert (row["warm_chunks"], row["chunks"]) == (3, 8)
+    expected = (3 * row["warm_chunk_s"] + 5 * row["chunk_s"] + row["final_eval_s"]) / 60
+    assert row["minutes_per_run"] == pytest.approx(expected)
+    assert row["train_episodes_per_s"] == pytest.approx(16 / row["chunk_s"])
+    with pytest.raises(ValueError, match="multiple of workers"):
+        bench_train(TrainBench(seeds=3, workers=2))

@@ -165,6 +165,14 @@ def central_inputs(spec: AlgoSpec, obs: jax.Array, actions: jax.Array, goal: jax
     return _with_goal(spec, x, goal)
 
 
+def central_action_rows(spec: AlgoSpec, kernel: jax.Array) -> jax.Array:
+    """The rows of a centralised critic's first-layer kernel [D, H] that multiply the actions:
+    [N, A, H] (row block i multiplies a_i; `central_inputs` lays out s, then a_1..a_N, then g)."""
+    start = spec.num_agents * spec.obs_dim
+    rows = kernel[start:start + spec.num_agents * spec.action_dim]
+    return rows.reshape(spec.num_agents, spec.action_dim, kernel.shape[-1])
+
+
 def joint_with_own_policy(actions: jax.Array, own: jax.Array) -> jax.Array:
     """For every agent i, the minibatch's joint action with agent i's replaced by its policy's.
 

@@ -17,10 +17,12 @@ import optax
 from flax import struct
 
 from demaddpg.algos.common import (
-    AlgoSpec, apply_twins, central_inputs, first_twin, init_actors, joint_with_own_policy, local_inputs, optimiser,
+    AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, init_actors, local_inputs, optimiser,
     policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
 )
-from demaddpg.algos.networks import Params, critic_apply, init_stacked, target_critic_init
+from demaddpg.algos.networks import (
+    Params, critic_apply, critic_from_first_preactivation, first_layer, init_stacked, target_critic_init,
+)
 from demaddpg.algos.replay import Replay, ReplayState, Transition, sample_uniform
 
 
@@ -90,10 +92,16 @@ def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.
 
     own: [B, N, A] the agents' own actions; the others' come from the minibatch (eq. 2). Row i
     depends on own[:, i] only, so gradients of the sums reach each agent's own action alone.
+
+    Agent i's joint input differs from the minibatch's only in a_i and the first layer is linear,
+    so its first pre-activation is the minibatch's plus (own_i − a_i) W_{a_i}: one first-layer
+    product serves all N agents instead of N products on N joint inputs.
     """
-    joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
-    q_global = jax.vmap(lambda a: critic_apply(spec.critic_model, first_twin(learner.global_critic),
-                                               central_inputs(spec, batch.obs, a, batch.goal)))(joint)
+    critic = first_twin(learner.global_critic)
+    kernel, bias = first_layer(critic)
+    shared = central_inputs(spec, batch.obs, batch.actions, batch.goal) @ kernel + bias  # [B, H]
+    swapped = jnp.einsum("bna,nah->nbh", own - batch.actions, central_action_rows(spec, kernel))  # [N(i), B, H]
+    q_global = critic_from_first_preactivation(critic, shared + swapped)
     q_local = apply_local(spec, learner.local_critics, local_inputs(spec, batch.obs, own, batch.goal))
     return q_global, q_local
 

@@ -43,6 +43,22 @@ def critic_apply(model: MLP, params: Params, inputs: jax.Array) -> jax.Array:
     return model.apply(params, inputs)[..., 0]
 
 
+def first_layer(params: Params) -> tuple[jax.Array, jax.Array]:
+    """(kernel [D, H1], bias [H1]) of an MLP's first layer."""
+    layer = params["params"]["hidden_0"]
+    return layer["kernel"], layer["bias"]
+
+
+def critic_from_first_preactivation(params: Params, pre: jax.Array) -> jax.Array:
+    """The critic MLP from its first layer's pre-activation on: relu, the other hidden layers, the
+    output. pre: [..., H1] -> q: [...]; `critic_apply(model, params, x)` is this at `pre = x W + b`."""
+    layers = params["params"]
+    x = nn.relu(pre)
+    for i in range(1, len(layers) - 1):
+        x = nn.relu(x @ layers[f"hidden_{i}"]["kernel"] + layers[f"hidden_{i}"]["bias"])
+    return (x @ layers["output"]["kernel"] + layers["output"]["bias"])[..., 0]
+
+
 def init_stacked(model: MLP, key: jax.Array, shape: tuple[int, ...], in_dim: int) -> Params:
     """Independent initialisations stacked on leading axes `shape` (e.g. `(N,)` or `(N, K)`)."""
     count = 1

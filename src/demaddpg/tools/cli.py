@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 from typing import Annotated, Union
 
 import tyro
 
 from demaddpg.tools.bench import EnvBench, run_env_bench
+from demaddpg.tools.bench_train import TrainBench, bench_train
 from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
 from demaddpg.tools.fidelity import Fidelity
 from demaddpg.training.config import PRESETS, TrainConfig
@@ -126,6 +128,7 @@ def bench(
             Annotated[EnvBench, tyro.conf.subcommand("env")],
             Annotated[UpdatesBench, tyro.conf.subcommand("updates")],
             Annotated[ReplayBench, tyro.conf.subcommand("replay")],
+            Annotated[TrainBench, tyro.conf.subcommand("train")],
         ],
         tyro.conf.OmitSubcommandPrefixes,
     ],
@@ -137,9 +140,22 @@ def bench(
         except ValueError as error:
             raise SystemExit(f"error: {error}")
     elif isinstance(what, UpdatesBench):
-        print_table(bench_updates(what))
+        rows, parts = bench_updates(what)
+        print_table(rows)
+        if parts:
+            print("\nparts of a phase, each jitted alone:")
+            print_table(parts)
     elif isinstance(what, ReplayBench):
         print_table(bench_replay(what))
+    elif isinstance(what, TrainBench):
+        try:
+            rows = bench_train(what)
+        except ValueError as error:
+            raise SystemExit(f"error: {error}")
+        if what.json:
+            print(json.dumps(rows))
+        else:
+            print_table(rows)
 
 
 def demo(
