@@ -122,6 +122,14 @@ def td_target(reward: jax.Array, terminated: jax.Array, next_q: jax.Array, gamma
     return reward + gamma * (1.0 - terminated) * next_q
 
 
+def global_bootstrap(batch, gamma: float) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(reward [B], bootstrap observation [B, N, O], discount [B]) of the global critic's target
+    y = reward + discount · Q'(s', π'(s')): one-step (discount γ (1 − term)), or the batch's n-step targets."""
+    if batch.global_n_step is None:
+        return batch.reward_global, batch.next_obs, gamma * (1.0 - batch.terminated)
+    return batch.global_n_step.reward, batch.global_n_step.next_obs, batch.global_n_step.discount
+
+
 def smooth_target_actions(key: jax.Array, actions: jax.Array, sigma: float, clip: float) -> jax.Array:
     """TD3 smoothing: a' + clip(N(0, σ), −c, c), then clipped to the action bounds [−1, 1]."""
     noise = jnp.clip(sigma * jax.random.normal(key, actions.shape), -clip, clip)

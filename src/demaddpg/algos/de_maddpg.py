@@ -17,8 +17,8 @@ import optax
 from flax import struct
 
 from demaddpg.algos.common import (
-    AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, init_actors, local_inputs, optimiser,
-    policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
+    AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
+    local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
 )
 from demaddpg.algos.networks import (
     Params, critic_apply, critic_from_first_preactivation, first_layer, init_stacked, target_critic_init,
@@ -69,9 +69,10 @@ def apply_local(spec: AlgoSpec, local_critics: Params, inputs: jax.Array) -> jax
 def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, batch: Transition,
                        weights: jax.Array, key: jax.Array):
     """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
-    next_a = target_actions(spec, learner.target_actors, batch.next_obs, key)
-    next_q = apply_twins(spec, learner.target_global_critic, central_inputs(spec, batch.next_obs, next_a, batch.goal))
-    y = td_target(batch.reward_global, batch.terminated, next_q.min(axis=0), spec.gamma)  # [B]
+    reward, next_obs, discount = global_bootstrap(batch, spec.gamma)
+    next_a = target_actions(spec, learner.target_actors, next_obs, key)
+    next_q = apply_twins(spec, learner.target_global_critic, central_inputs(spec, next_obs, next_a, batch.goal))
+    y = reward + discount * next_q.min(axis=0)  # [B]
     q = apply_twins(spec, global_critic, central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
     delta = q - jax.lax.stop_gradient(y)
     loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))

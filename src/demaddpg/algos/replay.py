@@ -22,6 +22,19 @@ from demaddpg.algos.sumtree import SumTree, sumtree_init, sumtree_sample, sumtre
 
 
 @struct.dataclass
+class NStepTarget:
+    """The global critic's n-step bootstrap of a transition (`global_n_step` > 1):
+    y = reward + discount · Q'_g(next_obs, π'(next_obs))."""
+
+    reward: jax.Array
+    """[...]: Σ_{k<m} γ^k r_g,t+k over the m <= n steps left in the episode and the segment."""
+    next_obs: jax.Array
+    """[..., N, O]: the observation m steps on (before any automatic reset)."""
+    discount: jax.Array
+    """[...]: γ^m, or 0 when the episode terminated within the m steps."""
+
+
+@struct.dataclass
 class Transition:
     """One step of all agents (leading batch axes `[...]` in front of each shape)."""
 
@@ -41,15 +54,42 @@ class Transition:
     """[...] float32: 1 when s' is terminal (no bootstrap); truncation stays 0."""
     goal: jax.Array
     """[..., G]: one-hot scenario goal (UVFA)."""
+    global_n_step: NStepTarget | None = None
+    """The global critic's n-step bootstrap, or None for the one-step target (the paper's)."""
 
 
-def example_transition(num_agents: int, obs_dim: int, action_dim: int, goal_dim: int) -> Transition:
+def example_transition(num_agents: int, obs_dim: int, action_dim: int, goal_dim: int,
+                       n_step: bool = False) -> Transition:
     """An all-zero unbatched transition: the shapes a buffer is allocated for."""
     n, o, a = num_agents, obs_dim, action_dim
     return Transition(
         obs=jnp.zeros((n, o)), actions=jnp.zeros((n, a)), reward_global=jnp.zeros(()), reward_local=jnp.zeros((n,)),
         reward_total=jnp.zeros((n,)), next_obs=jnp.zeros((n, o)), terminated=jnp.zeros(()), goal=jnp.zeros((goal_dim,)),
+        global_n_step=NStepTarget(jnp.zeros(()), jnp.zeros((n, o)), jnp.zeros(())) if n_step else None,
     )
+
+
+def n_step_targets(reward: jax.Array, terminated: jax.Array, episode_over: jax.Array, next_obs: jax.Array,
+                   gamma: float, n: int) -> NStepTarget:
+    """n-step bootstraps of one segment's transitions, time-major: reward, terminated, episode_over:
+    [T, E], next_obs: [T, E, N, O] -> NStepTarget with the same leading [T, E].
+
+    Transition t sums m = min(n, steps to its episode's end, steps to the segment's end) rewards:
+    the segment's later steps are not stored yet when it is, so its last transitions bootstrap sooner.
+    """
+    steps = reward.shape[0]
+    later = lambda x, k: jnp.concatenate([x[k:], jnp.zeros((k,) + x.shape[1:], x.dtype)])  # x[t + k], 0 past T
+    total = jnp.zeros_like(reward)
+    discount = jnp.ones_like(reward)
+    bootstrap = next_obs
+    alive = jnp.ones(reward.shape, bool)
+    for k in range(n):
+        alive = alive & (jnp.arange(steps) + k < steps)[:, None]
+        total = total + jnp.where(alive, gamma**k * later(reward, k), 0.0)
+        discount = jnp.where(alive, gamma ** (k + 1) * (1.0 - later(terminated, k)), discount)
+        bootstrap = jnp.where(alive[..., None, None], later(next_obs, k), bootstrap)
+        alive = alive & ~later(episode_over, k)
+    return NStepTarget(total, bootstrap, discount)
 
 
 @struct.dataclass

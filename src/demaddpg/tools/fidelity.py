@@ -42,11 +42,13 @@ OPTIONS: dict[str, dict] = {
     "global-weight-5": {"global_weight": 5.0},
     "value-scale": {"critic_balance": "value-scale"},
     "grad-norm": {"critic_balance": "grad-norm"},
+    "n-step-3": {"global_n_step": 3},
+    "n-step-5": {"global_n_step": 5},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
 the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule."""
-DE_MADDPG_ONLY = ("global_weight", "critic_balance")
+DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step")
 
 
 @dataclass(frozen=True)

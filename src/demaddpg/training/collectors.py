@@ -26,7 +26,7 @@ from flax import struct
 
 from demaddpg.algos import algorithm, prioritised_replay, uniform_replay
 from demaddpg.algos.common import AlgoSpec, policy_actions
-from demaddpg.algos.replay import Replay, Transition, example_transition
+from demaddpg.algos.replay import Replay, Transition, example_transition, n_step_targets
 from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import streams
 from demaddpg.training.config import TrainConfig, make_env
@@ -169,7 +169,8 @@ def jax_trainer(config: TrainConfig) -> Trainer:
     def init_seed(seed_key):
         k_init, k_reset = jax.random.split(streams.stream(seed_key, streams.INIT))
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, e))
-        example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
+        example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
+                                     n_step=config.global_n_step > 1)
         carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)), jnp.zeros((e, env.num_agents, env.action_dim)))
         return (algo.init(spec, k_init), replay.init(example), streams.stream(seed_key, streams.TRAIN),
                 streams.stream(seed_key, streams.EVAL), carry)
@@ -203,6 +204,10 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
         (carry, key), (transitions, ended, ret_g, ret_l) = jax.lax.scan(step, (carry, key), None,
                                                                         length=plan.segment_steps)
+        if config.global_n_step > 1:
+            transitions = transitions.replace(global_n_step=n_step_targets(
+                transitions.reward_global, transitions.terminated, ended, transitions.next_obs, config.gamma,
+                config.global_n_step))
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)  # time-major [T*E]
         return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum())
 

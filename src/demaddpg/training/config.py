@@ -99,6 +99,8 @@ class TrainConfig:
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (the paper: 1)."""
     critic_balance: Literal["none", "value-scale", "grad-norm"] = "none"
     """de_maddpg: scale of each critic in the actor objective: none (the paper: Q_g,1 + Q_l,i), value-scale (each divided by its minibatch spread), grad-norm (each divided by its mean action-gradient size)."""
+    global_n_step: int = 1
+    """de_maddpg: n of the global critic's n-step TD target, summing r_g over up to n steps within the episode and the segment (the paper: 1; built-in scenarios only)."""
     policy_delay: int = 2
     """Critic steps per actor step of matd3 and of baselines with --td3 (TD3's delayed policy update)."""
     per_alpha: float = 0.6
@@ -206,6 +208,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown critic_balance {config.critic_balance!r}; valid: {', '.join(CRITIC_BALANCES)}")
     if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
         raise ValueError("--critic-balance and --global-weight apply to de_maddpg only (its two critics)")
+    if config.global_n_step < 1:
+        raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
+    if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
+        raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
     if config.schedule not in SCHEDULES:
         raise ValueError(f"unknown schedule {config.schedule!r}; valid schedules: {', '.join(SCHEDULES)}")
     if config.env:
