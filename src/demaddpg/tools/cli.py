@@ -13,6 +13,9 @@ from demaddpg.tools.bench import EnvBench, run_env_bench
 from demaddpg.tools.bench_train import TrainBench, bench_train
 from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
 from demaddpg.tools.fidelity import Fidelity
+from demaddpg.tools.sweep import SweepOptions
+from demaddpg.tools.params import Params
+from demaddpg.tools.report import ReportConfig
 from demaddpg.training.config import PRESETS, TrainConfig
 
 
@@ -265,17 +268,61 @@ def fidelity(config: Annotated[Fidelity, tyro.conf.arg(name="")] = Fidelity()) -
         raise SystemExit(f"error: {error}")
 
 
+def report(config: Annotated[ReportConfig, tyro.conf.arg(name="")]) -> None:
+    """The paper's Tables I–V (Markdown, LaTeX with --format md,tex), learning curves with CI bands, the
+    single-seed stability plot and rliable's IQM / probability of improvement, from the run directories
+    found under RUNS. Writes report.md, report.json, tables.tex and PNG/SVG figures into --out."""
+    from demaddpg.tools.report import write_report
+
+    try:
+        result = write_report(config)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+    print(f"wrote {result['out']}/report.md")
+
+
+def params(config: Annotated[Params, tyro.conf.arg(name="")]) -> None:
+    """Trainable parameters of the main Q-networks of MADDPG, DE-MADDPG (TD3) and their UVFA versions
+    against the number of agents (the paper's O(n²) vs O(n) figure): a table, params.csv and a plot."""
+    from demaddpg.tools.params import run_params
+
+    try:
+        print(run_params(config)[1])
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
+def sweep(options: Annotated[SweepOptions, tyro.conf.arg(name="")] = SweepOptions()) -> None:
+    """Train a preset's grid (algorithms x scenarios x seeds) restart-safe on local worker processes or a Ray
+    cluster (--backend ray), list the presets (--list), or show a sweep's progress (--status DIR).
+
+    Every unit is an ordinary run directory under DIR/cells/<scenario>/<variant>/; a rerun skips the
+    finished ones and resumes the interrupted ones; the exit status is 1 if a unit failed.
+    """
+    from demaddpg.tools.sweep import sweep_main
+
+    try:
+        code = sweep_main(options)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+    if code:
+        raise SystemExit(code)
+
+
 def main(args: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if args is None else args)
     tyro.extras.subcommand_cli_from_dict(
         {
-            "train": _train_command(_preset_from_args(args), args),
+            "train": _train_command(_preset_from_args(args if args[:1] == ["train"] else []), args),
             "evaluate": evaluate,
             "bench": bench,
             "demo": demo,
             "render": render,
             "diagnose": diagnose,
             "fidelity": fidelity,
+            "sweep": sweep,
+            "report": report,
+            "params": params,
         },
         args=args,
     )

@@ -158,19 +158,21 @@ def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, m
     return path
 
 
-def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | None = None) -> str:
+def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | None = None,
+             max_chunks: int | None = None) -> str:
     """Train `config` in the fixed directory `run_dir`: from scratch when it holds no run, else resumed
     from its checkpoint (ValueError if the saved config differs), and left alone when finished.
-    For grids of runs whose directory names say what they are."""
+    For grids of runs whose directory names say what they are. `max_chunks` as in `resume_run`."""
+    _check_max_chunks(max_chunks)
     wanted = resolve_with(config, env_fn)
     if os.path.isfile(os.path.join(run_dir, rundir.CONFIG)):
         saved = rundir.read_config(run_dir)
         if dataclasses.replace(wanted, run_root=saved.run_root, progress=saved.progress) != saved:
             raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
-        return resume_run(run_dir, env_fn, progress_bar=config.progress)
+        return resume_run(run_dir, env_fn, max_chunks=max_chunks, progress_bar=config.progress)
     os.makedirs(run_dir, exist_ok=True)
     rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(wanted))
-    return resume_run(run_dir, env_fn)
+    return resume_run(run_dir, env_fn, max_chunks=max_chunks)
 
 
 def resume_run(run_dir: str, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None,
@@ -247,4 +249,4 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
 
 
 __all__ = ["Progress", "TrainResult", "load_checkpoint", "load_run_learner", "make_train", "make_trainer",
-           "resume_run", "seed_key_array", "state_template", "train", "train_run"]
+           "resume_run", "seed_key_array", "state_template", "train", "train_in", "train_run"]

@@ -1,0 +1,370 @@
+"""`demaddpg report` on hand-made run directories: every number checked against a hand computation."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from demaddpg.tools.cli import main
+from demaddpg.tools.report import ReportConfig, group_curves, group_runs, load_run, mean_and_band, write_report
+from demaddpg.training.config import TrainConfig
+from demaddpg.training.rundir import config_to_json
+
+HEADER = ("seed,episode,env_steps,wall_time,global_return,local_return,residual_threat,train_global_return,"
+          "train_local_return,critic_loss,actor_loss,local_critic_loss")
+"""metrics.csv's header as `demaddpg train` writes it."""
+REPS, BOOT_SEED = 300, 7
+
+
+def stats_of(values) -> dict:
+    return {"mean": float(np.mean(values)), "ci95": None, "per_seed": list(values)}
+
+
+def make_run(root, name: str, config: TrainConfig, global_: list[float] | None = None, local: list[float] | None = None,
+             wall_time: float = 60.0, curve: dict | None = None, per_scenario: dict | None = None) -> str:
+    """A run directory written by hand: config.json, metrics.csv (curve: episode -> ([S] global, [S] local)),
+    final_eval.json when `global_` is given, and eval__<scenario>__<episodes>.json files."""
+    path = os.path.join(root, name)
+    os.makedirs(path)
+    with open(os.path.join(path, "config.json"), "w") as f:
+        f.write(config_to_json(config))
+    curve = curve or {100: (global_ or [0.0] * config.seeds, local or [0.0] * config.seeds)}
+    lines = [HEADER]
+    for episode, (g, l) in curve.items():
+        lines += [f"{s},{episode},{episode * 25},1.0,{g[s]},{l[s]},0.1,{g[s] - 1},{l[s] - 1},nan,nan,nan"
+                  for s in range(config.seeds)]
+    with open(os.path.join(path, "metrics.csv"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    if global_ is not None:
+        final = {"scenario": config.scenario_label, "algo": config.algo_label, "episodes": 16, "seeds": config.seeds,
+                 "wall_time": wall_time, "global_return": stats_of(global_), "local_return": stats_of(local),
+                 "residual_threat": stats_of([0.1] * config.seeds)}
+        with open(os.path.join(path, "final_eval.json"), "w") as f:
+            json.dump(final, f)
+    for (scenario, episodes), (g, l) in (per_scenario or {}).items():
+        result = {"policies": {"learned": {"global_return": stats_of(g), "local_return": stats_of(l)}}}
+        with open(os.path.join(path, f"eval__{scenario}__{episodes}.json"), "w") as f:
+            json.dump(result, f)
+    return path
+
+
+MALL = TrainConfig(scenario="shopping_mall", algo="de_maddpg", td3=True, per=True, seeds=2)
+MADDPG = dataclasses.replace(MALL, algo="maddpg", td3=False, per=False, seeds=3)
+MULTI = TrainConfig(scenarios="shopping_mall,street", algo="de_maddpg", uvfa=True, td3=True, per=True, seeds=2)
+
+
+def write_fixture(root) -> str:
+    """A small results tree under `root`: two run directories pooled into one cell, other variants,
+    options, a multi-scenario run and an unfinished run."""
+    make_run(root, "mall/de_a", MALL, [-4.0, -5.0], [-0.3, -0.5], wall_time=600,
+             curve={100: ([-6.0, -7.0], [-1.0, -2.0]), 200: ([-4.0, -5.0], [-0.3, -0.5])})
+    make_run(root, "mall/de_b", dataclasses.replace(MALL, seed=1, seeds=1, run_root="elsewhere"), [-4.6], [-0.4],
+             wall_time=540, curve={100: ([-8.0], [-3.0]), 200: ([-4.6], [-0.4])})
+    make_run(root, "mall/maddpg", MADDPG, [-7.0, -8.0, -7.5], [-1.4, -1.5, -1.2], wall_time=1200)
+    make_run(root, "mall/ddpg", dataclasses.replace(MADDPG, algo="ddpg"), [-9.0, -9.5, -10.0], [-0.1, -0.2, -0.3])
+    make_run(root, "mall/de_plain", dataclasses.replace(MALL, td3=False, per=False), [-6.0, -6.2], [-0.3, -0.3])
+    make_run(root, "mall/de_interval", dataclasses.replace(MALL, td3=False, per=False, schedule="interval"),
+             [-5.0, -5.4], [-0.2, -0.4])
+    make_run(root, "mall_body/maddpg", dataclasses.replace(MADDPG, occlusion="body", seeds=2), [-3.0, -3.5], [-1.0, -1.1])
+    landmarks = dataclasses.replace(MALL, scenario="random_landmarks")
+    make_run(root, "landmarks/de", landmarks, [-4.4, -4.5], [-0.15, -0.16])
+    make_run(root, "landmarks/maddpg", dataclasses.replace(landmarks, algo="maddpg", td3=False, per=False),
+             [-4.45, -7.7], [-1.4, -1.5])
+    make_run(root, "multi/de", MULTI, [-3.0, -3.1], [-0.2, -0.3], per_scenario={
+        ("shopping_mall", 16): ([-3.8, -3.9], [-0.5, -0.6]), ("street", 16): ([-2.5, -2.6], [-0.1, -0.2]),
+        ("street", 8): ([-9.0, -9.0], [-9.0, -9.0])})
+    make_run(root, "multi/maupg", dataclasses.replace(MULTI, algo="maddpg", td3=False, per=False), [-5.0, -5.5],
+             [-1.0, -1.1], per_scenario={("shopping_mall", 16): ([-6.9, -7.0], [-1.0, -1.1])})
+    make_run(root, "unfinished", dataclasses.replace(MADDPG, scenario="street"))
+    return str(root)
+
+
+@pytest.fixture
+def runs(tmp_path):
+    return write_fixture(tmp_path / "runs")
+
+
+def report_of(runs, tmp_path, **options) -> dict:
+    """write_report on `runs` (rliable's section only where asked: its bootstraps take most of the time)."""
+    options = {"rliable": False, **options}
+    return write_report(ReportConfig(runs=runs, out=str(tmp_path / "out"), bootstrap_reps=REPS,
+                                     bootstrap_seed=BOOT_SEED, **options))
+
+
+def cell(result: dict, table: str, row: str, column: str) -> dict:
+    (table_json,) = [t for t in result["tables"] if t["key"] == table]
+    matches = [c for c in table_json["cells"] if c["row"] == row and c["column"] == column]
+    assert len(matches) == 1, f"no single cell {row} / {column} in table {table}"
+    return matches[0]
+
+
+def t_interval(values) -> tuple[float, float]:
+    values = np.asarray(values)
+    return values.mean(), stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
+
+
+def md_row(markdown: str, table: str, row: str) -> list[str]:
+    """Cells of `row` in Table `table` of report.md."""
+    section = markdown.split(f"### Table {table}:")[1].split("###")[0]
+    for line in section.splitlines():
+        parts = [p.strip() for p in line.strip().strip("|").split("|")]
+        if parts[0] == row:
+            return parts[1:]
+    raise AssertionError(f"no row {row} in Table {table}")
+
+
+def test_seeds_of_several_run_directories_are_pooled_into_one_cell(runs, tmp_path):
+    result = report_of(runs, tmp_path)
+    c = cell(result, "I", "de_maddpg+td3+per", "shopping_mall")
+    mean, half = t_interval([-4.0, -5.0, -4.6])
+    assert c["values"] == [-4.0, -5.0, -4.6] and c["n"] == 3
+    assert c["mean"] == pytest.approx(mean) and c["spread"] == pytest.approx(half)
+    assert c["paper"] == {"mean": -4.87, "spread": 0.06}
+    local = cell(result, "II", "de_maddpg+td3+per", "shopping_mall")
+    assert local["spread"] == pytest.approx(t_interval([-0.3, -0.5, -0.4])[1])
+    assert cell(result, "I", "de_maddpg+td3+per", "random_landmarks")["spread"] == pytest.approx(
+        t_interval([-4.4, -4.5])[1])
+
+
+def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
+    result = report_of(runs, tmp_path)
+    with open(os.path.join(result["out"], "report.md")) as f:
+        markdown = f.read()
+    columns = next(t for t in result["tables"] if t["key"] == "I")["columns"]
+    mall = columns.index("shopping_mall")
+    mean, half = t_interval([-4.0, -5.0, -4.6])
+    # Table I: DE-MADDPG (TD3+PER) has the highest global return in the mall.
+    assert md_row(markdown, "I", "de_maddpg+td3+per")[mall] == f"**{mean:.2f} ± {half:.2f}** <sub>n=3</sub> (-4.87 ± 0.06)"
+    mean, half = t_interval([-7.0, -8.0, -7.5])
+    assert md_row(markdown, "I", "maddpg")[mall] == f"{mean:.2f} ± {half:.2f} <sub>n=3</sub> (-7.59 ± 0.13)"
+    bold = [c["row"] for c in next(t for t in result["tables"] if t["key"] == "I")["cells"]
+            if c["column"] == "shopping_mall" and c["best"]]
+    assert bold == ["de_maddpg+td3+per"]
+    # Table II: DDPG keeps the band best; the paper's Table II value stands beside it.
+    mean, half = t_interval([-0.1, -0.2, -0.3])
+    assert md_row(markdown, "II", "ddpg")[mall] == f"**{mean:.2f} ± {half:.2f}** <sub>n=3</sub> (-0.92 ± 0.05)"
+    # Bodyguard-disc occlusion is another task: its own column, with no paper value.
+    body = cell(result, "I", "maddpg", "shopping_mall [occlusion=body]")
+    assert body["paper"] is None and body["best"]
+
+
+def test_options_that_split_a_cell_name_the_rows(runs, tmp_path):
+    result = report_of(runs, tmp_path)
+    plain = cell(result, "I", "de_maddpg", "shopping_mall")
+    interval = cell(result, "I", "de_maddpg [schedule=interval]", "shopping_mall")
+    assert plain["values"] == [-6.0, -6.2] and plain["paper"] == {"mean": -6.27, "spread": 0.07}
+    assert interval["values"] == [-5.0, -5.4] and interval["paper"] is None
+    # The seed, number of seeds and run_root do not split: de_a and de_b are one experiment.
+    assert {g["label"] for g in result["groups"]} >= {"de_maddpg+td3+per", "maddpg", "ddpg"}
+    assert len(next(g for g in result["groups"] if g["label"] == "de_maddpg+td3+per"
+                    and g["task"] == "shopping_mall")["runs"]) == 2
+
+
+def test_multi_scenario_tables_read_each_scenarios_evaluation(runs, tmp_path):
+    result = report_of(runs, tmp_path)
+    street = cell(result, "III", "de_maddpg+uvfa+td3+per", "street")
+    assert street["values"] == [-2.5, -2.6]  # the 16-episode file, not the 8-episode one
+    assert street["paper"] == {"mean": -2.54, "spread": 0.08}
+    assert cell(result, "IV", "maddpg+uvfa", "shopping_mall")["values"] == [-1.0, -1.1]
+    table = next(t for t in result["tables"] if t["key"] == "III")
+    assert not any(c["row"] == "maddpg+uvfa" and c["column"] == "street" for c in table["cells"])
+    assert "has no evaluation on street" in table["notes"][0]
+    # Multi-scenario runs stay out of the single-scenario tables.
+    assert not any("uvfa" in c["row"] for c in next(t for t in result["tables"] if t["key"] == "I")["cells"])
+
+
+def test_training_time_table_in_minutes_lowest_bold(runs, tmp_path):
+    result = report_of(runs, tmp_path)
+    de = cell(result, "V", "de_maddpg+td3+per", "shopping_mall")
+    assert de["values"] == [10.0, 9.0] and de["mean"] == pytest.approx(9.5)
+    assert de["spread"] == pytest.approx(np.std([10.0, 9.0], ddof=1))
+    assert de["paper"] == {"mean": 168.25, "spread": 7.22}
+    assert cell(result, "V", "maddpg", "shopping_mall")["values"] == [20.0]
+    assert cell(result, "V", "ddpg", "shopping_mall")["best"]  # 1 minute
+
+
+def test_iqm_and_probability_of_improvement_equal_rliable_called_directly(runs, tmp_path):
+    from rliable import library, metrics
+
+    result = report_of(runs, tmp_path, rliable=True)
+    section = result["rliable"]
+    values = np.array([-4.0, -5.0, -4.6])
+    np.random.seed(BOOT_SEED)  # rliable resamples with NumPy's global RNG
+    point, interval = library.get_interval_estimates(
+        {"x": values[:, None]}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS)
+    (entry,) = [e for e in section["iqm"] if e["table"] == "I" and e["row"] == "de_maddpg+td3+per"
+                and e["column"] == "shopping_mall"]
+    assert entry["iqm"] == pytest.approx(point["x"][0])
+    assert (entry["low"], entry["high"]) == pytest.approx(tuple(interval["x"][:, 0]))
+    # 3 seeds, 25% trimmed from each end: scipy keeps all three, so the IQM is the mean.
+    assert entry["iqm"] == pytest.approx(values.mean())
+    # Random Landmarks: x = (-4.4, -4.5) beats y = (-4.45, -7.7) in 3 of the 4 pairs.
+    (poi,) = [e for e in section["improvement"] if e["table"] == "I" and e["column"] == "random_landmarks"]
+    assert (poi["x"], poi["y"], poi["probability"]) == ("de_maddpg+td3+per", "maddpg", pytest.approx(0.75))
+    x, y = np.array([-4.4, -4.5])[:, None], np.array([-4.45, -7.7])[:, None]
+    np.random.seed(BOOT_SEED)
+    _, direct = library.get_interval_estimates(
+        {"p": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=REPS)
+    assert (poi["low"], poi["high"]) == pytest.approx(tuple(direct["p"][:, 0]))
+    multi = [e for e in section["improvement"] if e["table"] == "III"]
+    assert [(e["x"], e["y"], e["column"]) for e in multi] == [("de_maddpg+uvfa+td3+per", "maddpg+uvfa", "shopping_mall")]
+    assert multi[0]["probability"] == 1.0
+    # Reproducible: the same report twice gives the same intervals.
+    assert report_of(runs, tmp_path, rliable=True)["rliable"] == section
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    from demaddpg.tools.report import iqm_interval
+
+    value, low, high = iqm_interval(np.array([7.0, 1.0, 100.0, 3.0, 2.0, 6.0, 5.0, 4.0]), REPS, BOOT_SEED)
+    assert value == pytest.approx(np.mean([3.0, 4.0, 5.0, 6.0]))
+    assert 1.0 <= low <= value <= high <= 100.0
+
+
+def test_learning_curves_pool_seeds_on_shared_points(runs):
+    groups = group_runs([load_run(os.path.join(runs, "mall", name)) for name in ("de_a", "de_b")])
+    (group,) = groups
+    curves = group_curves(group)
+    assert curves.episodes.tolist() == [100, 200]
+    assert curves.values["global_return"].tolist() == [[-6.0, -4.0], [-7.0, -5.0], [-8.0, -4.6]]
+    mean, half = mean_and_band(curves.values["global_return"])
+    for i, column in enumerate(([-6.0, -7.0, -8.0], [-4.0, -5.0, -4.6])):
+        assert (mean[i], half[i]) == pytest.approx(t_interval(column))
+    train = group_curves(group, "train")  # the training returns: written as eval - 1 above
+    assert train.values["local_return"].tolist() == [[-2.0, -1.3], [-3.0, -1.5], [-4.0, -1.4]]
+
+
+def test_figures_and_latex_are_written(runs, tmp_path):
+    result = report_of(runs, tmp_path, format="md,tex")
+    out = result["out"]
+    for name in ("curves__shopping_mall", "stability__shopping_mall", "curves__shopping_mall_street",
+                 "curves__shopping_mall_occlusion_body"):
+        for ext in ("png", "svg"):
+            assert os.path.getsize(os.path.join(out, f"{name}.{ext}")) > 0
+    assert not os.path.exists(os.path.join(out, "stability__shopping_mall_street.png"))  # single-scenario only
+    with open(os.path.join(out, "report.md")) as f:
+        markdown = f.read()
+    assert "![shopping_mall](curves__shopping_mall.png)" in markdown
+    assert "unfinished (no final_eval.json" in markdown and "unfinished" in markdown.split("## Runs")[1]
+    with open(os.path.join(out, "tables.tex")) as f:
+        tex = f.read()
+    mean, half = t_interval([-4.0, -5.0, -4.6])
+    assert f"{{\\boldmath ${mean:.2f} \\pm {half:.2f}$}} {{\\scriptsize ($-4.87 \\pm 0.06$)}}" in tex
+    mean, half = t_interval([-7.0, -8.0, -7.5])
+    assert f"& ${mean:.2f} \\pm {half:.2f}$ {{\\scriptsize ($-7.59 \\pm 0.13$)}}" in tex  # not the best: not bold
+    assert "±" not in tex
+    assert "de\\_maddpg+td3+per" in tex and tex.count("\\begin{tabular}") == 5
+
+
+def test_rows_can_be_scenarios_as_printed_in_the_paper(runs, tmp_path):
+    result = report_of(runs, tmp_path, rows="scenarios")
+    with open(os.path.join(result["out"], "report.md")) as f:
+        markdown = f.read()
+    section = markdown.split("### Table I:")[1]
+    assert "| scenario | de_maddpg+td3+per |" in section
+    assert md_row(markdown, "I", "random_landmarks")[0].startswith("**-4.45 ± 0.64**")
+    assert result["rliable"] is None and "rliable" not in markdown.split("## Runs")[0].split("## Stability")[1]
+
+
+def test_paper_tables_can_be_given_as_a_file(runs, tmp_path):
+    path = tmp_path / "paper.csv"
+    path.write_text("table,metric,scenario,algorithm,mean,spread,spread_kind\n"
+                    "I,global_return,shopping_mall,maddpg,-1.5,0.25,ci95_over_seeds\n")
+    result = report_of(runs, tmp_path, paper_tables=str(path))
+    assert cell(result, "I", "maddpg", "shopping_mall")["paper"] == {"mean": -1.5, "spread": 0.25}
+    assert cell(result, "I", "de_maddpg+td3+per", "shopping_mall")["paper"] is None
+
+
+def test_bad_input_gives_clear_errors(runs, tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="is not a directory"):
+        write_report(ReportConfig(runs=str(tmp_path / "nowhere")))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no run directories under"):
+        write_report(ReportConfig(runs=str(tmp_path / "empty")))
+    only = tmp_path / "only_unfinished"
+    make_run(only, "run", MADDPG)
+    with pytest.raises(ValueError, match="none of the 1 run directories .* is finished"):
+        write_report(ReportConfig(runs=str(only), rliable=False))
+    with pytest.raises(ValueError, match="valid formats: md, tex"):
+        write_report(ReportConfig(runs=runs, format="md,html"))
+    with pytest.raises(ValueError, match="X:Y pairs"):
+        write_report(ReportConfig(runs=runs, improvement="de_maddpg>maddpg"))
+    with pytest.raises(ValueError, match="does not exist"):
+        write_report(ReportConfig(runs=runs, paper_tables=str(tmp_path / "missing.csv")))
+    with pytest.raises(SystemExit, match="no run directories under"):
+        main(["report", str(tmp_path / "empty")])
+    monkeypatch.setitem(sys.modules, "rliable", None)  # as if not installed
+    with pytest.raises(ValueError, match=r"pip install 'demaddpg\[report\]'"):
+        write_report(ReportConfig(runs=runs))
+
+
+def test_a_run_of_an_unknown_config_is_skipped_with_a_note(runs, tmp_path):
+    path = make_run(runs, "old", MADDPG, [-1.0, -1.0, -1.0], [0.0, 0.0, 0.0])
+    with open(os.path.join(path, "config.json")) as f:
+        raw = json.load(f)
+    raw["retired_option"] = 1
+    with open(os.path.join(path, "config.json"), "w") as f:
+        json.dump(raw, f)
+    result = report_of(runs, tmp_path)
+    assert any(n.startswith(f"skipped {path}") and "retired_option" in n for n in result["notes"])
+
+
+# ---------------------------------------------------------------------------------------------
+# What the library really writes
+
+TINY = TrainConfig(
+    algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
+    hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
+    progress=False,
+)
+"""tests/test_train.py's tiny config (the same program: its compilation is cached across the session)."""
+
+
+@pytest.mark.usefixtures("fast_compile")
+def test_report_reads_a_real_run_directory(tmp_path, capsys):
+    from demaddpg.training.loop import train_run
+
+    path = train_run(dataclasses.replace(TINY, run_root=str(tmp_path / "runs")))
+    main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--format", "md,tex",
+          "--bootstrap-reps", "200"])
+    assert "report.md" in capsys.readouterr().out
+    with open(tmp_path / "out" / "report.json") as f:
+        result = json.load(f)
+    with open(os.path.join(path, "final_eval.json")) as f:
+        final = json.load(f)
+    c = cell(result, "I", "de_maddpg+td3+per", "shopping_mall")
+    assert c["values"] == pytest.approx(final["global_return"]["per_seed"])
+    assert c["spread"] == pytest.approx(final["global_return"]["ci95"])
+    assert cell(result, "V", "de_maddpg+td3+per", "shopping_mall")["values"] == pytest.approx([final["wall_time"] / 60])
+    with open(os.path.join(path, "metrics.csv")) as f:
+        rows = list(csv.DictReader(f))
+    curves = group_curves(group_runs([load_run(path)])[0])
+    assert curves.episodes.tolist() == sorted({int(r["episode"]) for r in rows})
+    assert curves.values["local_return"][1].tolist() == pytest.approx(
+        [float(r["local_return"]) for r in rows if r["seed"] == "1"])
+    assert os.path.getsize(tmp_path / "out" / "curves__shopping_mall.svg") > 0
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("fast_compile")
+def test_evaluate_multi_fills_the_multi_scenario_tables_from_a_real_run(tmp_path):
+    from demaddpg.training.evaluation import evaluate_run
+    from demaddpg.training.loop import train_run
+
+    config = dataclasses.replace(TINY, scenarios="shopping_mall,street", uvfa=True, run_root=str(tmp_path / "runs"))
+    path = train_run(config)
+    before = report_of(str(tmp_path / "runs"), tmp_path)
+    assert not next(t for t in before["tables"] if t["key"] == "III")["cells"]
+    assert "has no evaluation on shopping_mall" in next(t for t in before["tables"] if t["key"] == "III")["notes"][0]
+    after = report_of(str(tmp_path / "runs"), tmp_path, evaluate_multi=True)
+    assert os.path.isfile(os.path.join(path, "eval__street__4.json"))
+    # The very numbers `demaddpg evaluate RUN --scenario street --episodes 4` gives.
+    direct = evaluate_run(path, episodes=4, scenario="street")["policies"]["learned"]["local_return"]
+    assert cell(after, "IV", "de_maddpg+uvfa+td3+per", "street")["values"] == pytest.approx(direct["per_seed"])
