@@ -44,6 +44,7 @@ OPTIONS: dict[str, dict] = {
     "grad-norm": {"critic_balance": "grad-norm"},
     "n-step-3": {"global_n_step": 3},
     "n-step-5": {"global_n_step": 5},
+    "n-step-10": {"global_n_step": 10},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
