@@ -60,7 +60,7 @@ def test_global_loss_bootstraps_from_the_n_step_target():
 def test_trainer_stores_n_step_targets_and_trains():
     config = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                          buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,
-                         global_n_step=3, progress=False)
+                         global_n_step=3, guided_fraction=0.5, progress=False)
     trainer = make_trainer(config)
     state = trainer.init(jax.random.key(0))
     for chunk in range(2):
@@ -74,3 +74,27 @@ def test_trainer_stores_n_step_targets_and_trains():
     assert np.any(np.isclose(stored.global_n_step.discount, config.gamma**3))
     with pytest.raises(ValueError, match="de_maddpg"):
         make_trainer(dataclasses.replace(config, algo="maddpg"))
+
+
+def test_guided_segments_follow_the_greedy_blocker_with_the_same_noise():
+    from demaddpg.envs import make
+    from demaddpg.envs.heuristics import greedy_policy
+    from demaddpg.training.collectors import guided_actions
+
+    env = make("shopping_mall")
+    _, states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 3))
+    explored = jax.random.uniform(jax.random.key(1), (3, env.num_agents, env.action_dim), minval=-1, maxval=1)
+    noise = 0.3 * jax.random.normal(jax.random.key(2), explored.shape)
+    guided = jnp.array([True, False, True])
+    got = np.asarray(guided_actions(env, states, explored, noise, guided, jnp.bool_(False)))
+    for i in range(3):
+        state = jax.tree.map(lambda x: x[i], states)
+        expected = np.clip(np.asarray(greedy_policy(None, env, state, None)) + np.asarray(noise[i]), -1, 1)
+        np.testing.assert_allclose(got[i], expected if guided[i] else np.asarray(explored[i]), rtol=1e-6, atol=1e-7)
+    warm = guided_actions(env, states, explored, noise, guided, jnp.bool_(True))  # acting at random: untouched
+    np.testing.assert_array_equal(np.asarray(warm), np.asarray(explored))
+
+
+def test_guided_fraction_is_checked():
+    with pytest.raises(ValueError, match="guided_fraction"):
+        make_trainer(TrainConfig(guided_fraction=1.5, episodes=8))

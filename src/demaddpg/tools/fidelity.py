@@ -45,6 +45,7 @@ OPTIONS: dict[str, dict] = {
     "n-step-3": {"global_n_step": 3},
     "n-step-5": {"global_n_step": 5},
     "n-step-10": {"global_n_step": 10},
+    "guided-0.25": {"guided_fraction": 0.25},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes

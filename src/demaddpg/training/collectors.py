@@ -27,6 +27,7 @@ from flax import struct
 from demaddpg.algos import algorithm, prioritised_replay, uniform_replay
 from demaddpg.algos.common import AlgoSpec, policy_actions
 from demaddpg.algos.replay import Replay, Transition, example_transition, n_step_targets
+from demaddpg.envs.heuristics import greedy_policy
 from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import streams
 from demaddpg.training.config import TrainConfig, make_env
@@ -57,6 +58,14 @@ def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: ja
     noisy = jnp.clip(policy + noise, -1.0, 1.0)
     uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
     return jnp.where(acting_randomly, uniform, noisy), key, noise
+
+
+def guided_actions(env, env_state, explored: jax.Array, noise: jax.Array, guided: jax.Array, acting_randomly):
+    """Actions of E envs where the `guided: [E]` ones follow the scripted greedy blocker plus the same
+    exploration noise `noise: [E, N, A]` (clipped to [-1, 1]); the others, and every env while acting
+    at random, keep `explored: [E, N, A]`."""
+    blocker = jnp.clip(jax.vmap(lambda s: greedy_policy(None, env, s, None))(env_state) + noise, -1.0, 1.0)
+    return jnp.where((guided & ~acting_randomly)[:, None, None], blocker, explored)
 
 
 def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay: Replay) -> Callable:
@@ -182,10 +191,15 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
     def rollout_seed(actors, carry: EnvCarry, key, acting_randomly):
         """`segment_steps` steps of one seed's E envs -> (carry, key, transitions [T*E], finished-episode sums)."""
+        if config.guided_fraction > 0.0:
+            key, k_guided = jax.random.split(key)
+            guided = jax.random.uniform(k_guided, (e,)) < config.guided_fraction  # [E], for the whole segment
 
         def step(state, _):
             carry, key = state
             actions, key, noise = explore(spec, config, actors, carry.obs, key, acting_randomly, carry.noise)
+            if config.guided_fraction > 0.0:
+                actions = guided_actions(env, carry.env_state, actions, noise, guided, acting_randomly)
             key, k_env = jax.random.split(key)
             goal = jax.vmap(env.goal)(carry.env_state)
             obs, env_state, reward, done, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, e),

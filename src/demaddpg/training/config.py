@@ -75,6 +75,8 @@ class TrainConfig:
     """Exploration noise: gaussian (N(0, σ) every step, the MADDPG lineage) or ou (Ornstein-Uhlenbeck, temporally correlated, as in DDPG's paper; reset at each episode)."""
     exploration_noise: float = 0.1
     """Standard deviation σ of the exploration noise's steps (actions are then clipped to [-1, 1])."""
+    guided_fraction: float = 0.0
+    """Fraction of exploration segments (per env) whose actions come from the scripted greedy blocker plus the exploration noise instead of the policy, so the replay holds blocking transitions; the policy is still learned off-policy from the replay alone and evaluated on its own (the paper: 0; built-in scenarios only)."""
     ou_theta: float = 0.15
     """Ornstein-Uhlenbeck noise: mean reversion θ per step."""
     target_noise: float = 0.2
@@ -208,6 +210,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown critic_balance {config.critic_balance!r}; valid: {', '.join(CRITIC_BALANCES)}")
     if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
         raise ValueError("--critic-balance and --global-weight apply to de_maddpg only (its two critics)")
+    if not 0.0 <= config.guided_fraction <= 1.0:
+        raise ValueError(f"guided_fraction must be in [0, 1], got {config.guided_fraction}")
+    if config.guided_fraction > 0.0 and config.env:
+        raise ValueError("--guided-fraction needs the built-in scenarios (the greedy blocker reads their state)")
     if config.global_n_step < 1:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
