@@ -25,11 +25,10 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from demaddpg.training.config import TrainConfig
+from demaddpg.tools.sweep import SINGLE_THREAD_XLA_FLAGS
+from demaddpg.training.config import variant_config
 from demaddpg.training.loop import make_trainer
 
-SINGLE_THREADED_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-"""XLA flags of one single-threaded worker: its matmuls stay on one core."""
 
 
 @dataclass(frozen=True)
@@ -62,14 +61,6 @@ class TrainBench:
     """Random-action transitions before training (None: the paper's batch_size x 25)."""
     json: bool = False
     """Print one JSON list of rows instead of the table."""
-
-
-def variant_config(variant: str, **fields) -> TrainConfig:
-    algo, *flags = variant.split("+")
-    unknown = set(flags) - {"td3", "per", "uvfa"}
-    if unknown:
-        raise ValueError(f"unknown flag(s) {sorted(unknown)} in variant {variant!r}; valid flags: td3, per, uvfa")
-    return TrainConfig(algo=algo, **{f: True for f in flags}, **fields)
 
 
 def _timed_chunk(trainer, state, chunk: int):
@@ -119,7 +110,7 @@ def _worker_rows(variant: str, args: TrainBench) -> list[dict]:
     """Start `args.workers` single-threaded processes at once, each timing `seeds / workers` seeds."""
     if args.seeds % args.workers:
         raise ValueError(f"seeds ({args.seeds}) must be a multiple of workers ({args.workers})")
-    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {SINGLE_THREADED_XLA}".strip()}
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {SINGLE_THREAD_XLA_FLAGS}".strip()}
     command = [sys.executable, "-m", "demaddpg.tools.cli", "bench", "train", "--variants", variant,
                "--scenario", args.scenario, "--seeds", str(args.seeds // args.workers), "--workers", "1",
                "--train-chunks", str(args.train_chunks), "--schedule", args.schedule,
@@ -161,4 +152,4 @@ def bench_train(args: TrainBench) -> list[dict]:
     return rows
 
 
-__all__ = ["TrainBench", "bench_train", "measure", "variant_config"]
+__all__ = ["TrainBench", "bench_train", "measure"]

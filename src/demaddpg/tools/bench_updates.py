@@ -25,7 +25,7 @@ from demaddpg.algos import algorithm
 from demaddpg.algos.replay import Transition, sample_uniform
 from demaddpg.algos.sumtree import sumtree_init, sumtree_sample, sumtree_set
 from demaddpg.training.collectors import make_replay
-from demaddpg.training.config import TrainConfig, make_env, resolve
+from demaddpg.training.config import make_env, resolve, variant_config
 from demaddpg.training.schedule import algo_spec, make_plan
 
 VARIANTS = ("ddpg", "maddpg", "matd3", "de_maddpg", "de_maddpg+td3", "de_maddpg+per", "de_maddpg+td3+per")
@@ -61,14 +61,6 @@ class ReplayBench:
     """Buffer holds 2**log2_capacity filled slots."""
     iterations: int = 20
     """Sample + update rounds inside one lax.scan."""
-
-
-def parse_variant(text: str) -> TrainConfig:
-    algo, *flags = text.split("+")
-    unknown = set(flags) - {"td3", "per", "uvfa"}
-    if unknown:
-        raise ValueError(f"unknown flag(s) {sorted(unknown)} in variant {text!r}; valid flags: td3, per, uvfa")
-    return TrainConfig(algo=algo, **{f: True for f in flags})
 
 
 def random_transitions(key, size: int, n: int, o: int, a: int, g: int) -> Transition:
@@ -131,7 +123,7 @@ def bench_updates(args: UpdatesBench) -> tuple[list[dict], list[dict]]:
     machine_rate = matmul_rate()
     rows, parts = [], []
     for variant in args.variants.split(","):
-        config = resolve(dataclasses.replace(parse_variant(variant), scenario=args.scenario, batch_size=args.batch_size,
+        config = resolve(dataclasses.replace(variant_config(variant), scenario=args.scenario, batch_size=args.batch_size,
                                              num_envs=1, episodes=args.capacity // 25 + 1, learning_starts=args.batch_size))
         env = make_env(config)
         plan = make_plan(config, env.max_steps)

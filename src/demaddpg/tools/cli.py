@@ -143,7 +143,10 @@ def bench(
         except ValueError as error:
             raise SystemExit(f"error: {error}")
     elif isinstance(what, UpdatesBench):
-        rows, parts = bench_updates(what)
+        try:
+            rows, parts = bench_updates(what)
+        except ValueError as error:
+            raise SystemExit(f"error: {error}")
         print_table(rows)
         if parts:
             print("\nparts of a phase, each jitted alone:")

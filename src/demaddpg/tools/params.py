@@ -25,6 +25,7 @@ import numpy as np
 from demaddpg.algos import algorithm
 from demaddpg.algos.networks import count_params
 from demaddpg.training.config import TrainConfig, make_env, resolve
+from demaddpg.training.config import variant_config as config_of_variant  # this module's variant_config resolves
 from demaddpg.training.rundir import atomic_write
 from demaddpg.training.schedule import algo_spec, make_plan
 
@@ -81,12 +82,8 @@ def parse_agents(text: str) -> list[int]:
 
 def variant_config(variant: str, num_agents: int, scenario: str, hidden: tuple[int, ...]) -> TrainConfig:
     """The resolved TrainConfig of `variant` (algo[+uvfa][+td3][+per]) with `num_agents` guards."""
-    algo, *flags = variant.split("+")
-    unknown = set(flags) - {"td3", "per", "uvfa"}
-    if unknown:
-        raise ValueError(f"unknown flag(s) {sorted(unknown)} in variant {variant!r}; valid flags: td3, per, uvfa")
-    return resolve(TrainConfig(algo=algo, scenario=scenario, num_guards=num_agents, hidden=tuple(hidden),
-                               progress=False, **{f: True for f in flags}))
+    return resolve(config_of_variant(variant, scenario=scenario, num_guards=num_agents, hidden=tuple(hidden),
+                                     progress=False))
 
 
 def count_critic_params(variant: str, num_agents: int, scenario: str = "shopping_mall",

@@ -198,6 +198,16 @@ BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alph
 DEFAULT_EPISODE_STEPS = 25
 
 
+def variant_config(variant: str, **fields) -> TrainConfig:
+    """The TrainConfig of a variant label `algo[+td3][+per][+uvfa]` (the inverse of `algo_label`),
+    other fields from `fields` (ValueError for an unknown flag)."""
+    algo, *flags = variant.split("+")
+    unknown = set(flags) - {"td3", "per", "uvfa"}
+    if unknown:
+        raise ValueError(f"unknown flag(s) {sorted(unknown)} in variant {variant!r}; valid flags: td3, per, uvfa")
+    return TrainConfig(algo=algo, **{f: True for f in flags}, **fields)
+
+
 def resolve(config: TrainConfig) -> TrainConfig:
     """Fill the defaults that depend on the scenario and check every option (ValueError, before compiling)."""
     if config.algo not in ALGOS:
