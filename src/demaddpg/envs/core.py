@@ -101,11 +101,18 @@ class Env:
     """A defensive-escort environment over one or several scenarios (one drawn per episode).
 
     All scenarios of one env share N, K, M and `max_steps` (the observation layout).
+    With `action_repeat = k > 1` one `step` holds the actions for k steps of the scenario
+    (action repeat, the agent's decision interval): its rewards are the sums over those steps,
+    its info the means, and an episode lasts ceil(max_steps / k) of these decision steps. The
+    scenario's rules are untouched; only how often the agents choose changes.
     """
 
     scenarios: tuple[ScenarioParams, ...]
+    action_repeat: int = 1
 
     def __post_init__(self):
+        if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {self.action_repeat!r}")
         first = self.scenarios[0]
         for s in self.scenarios[1:]:
             for field in ("num_guards", "num_bystanders", "num_visible", "max_steps"):
@@ -136,7 +143,8 @@ class Env:
 
     @property
     def max_steps(self) -> int:
-        return self.scenarios[0].max_steps
+        """Steps per episode: decision steps, ceil(scenario steps / action_repeat)."""
+        return -(-self.scenarios[0].max_steps // self.action_repeat)
 
     @property
     def goal_dim(self) -> int:
@@ -217,10 +225,42 @@ class Env:
     # -- step ----------------------------------------------------------------------------------
 
     def step(self, key: jax.Array, state: EnvState, actions: jax.Array):
-        """One step: `(obs: [N, O], state, Reward, Done, info)`; `actions: [N, 2]` in [−1, 1]."""
+        """One step: `(obs: [N, O], state, Reward, Done, info)`; `actions: [N, 2]` in [−1, 1].
+        With `action_repeat = k`, k scenario steps with the same actions (keys `split(key, k)`),
+        stopping where the episode ends."""
         expected = (self.num_agents, self.action_dim)
         if tuple(actions.shape) != expected:
             raise ValueError(f"actions must have shape [N, 2] = {expected}, got {tuple(actions.shape)}")
+        if self.action_repeat == 1:
+            return self._scenario_step(key, state, actions)
+        return self._repeated_step(key, state, actions)
+
+    def _repeated_step(self, key: jax.Array, state: EnvState, actions: jax.Array):
+        """`action_repeat` scenario steps with `actions`: summed rewards, mean info, the last
+        live step's obs, state and Done; steps after the episode's end change nothing."""
+        obs, _, reward, done, info = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype),
+                                                  jax.eval_shape(self._scenario_step, key, state, actions))
+        averaged = tuple(name for name in info if name != "scenario_id")
+        first = (obs, state, reward, done, {n: info[n] for n in averaged}, jnp.float32(0.0), jnp.bool_(False))
+
+        def inner(carry, inner_key):
+            obs, state, total, done, info_sum, count, over = carry
+            new_obs, new_state, reward, new_done, info = self._scenario_step(inner_key, state, actions)
+            keep = lambda new, old: jnp.where(over, old, new)
+            obs, state, done = jax.tree.map(keep, (new_obs, new_state, new_done), (obs, state, done))
+            live = jnp.where(over, 0.0, 1.0)
+            total = jax.tree.map(lambda t, r: t + live * r, total, reward)
+            info_sum = {n: info_sum[n] + live * info[n] for n in averaged}
+            return (obs, state, total, done, info_sum, count + live, over | new_done.episode_over), None
+
+        (obs, state, total, done, info_sum, count, _), _ = jax.lax.scan(
+            inner, first, jax.random.split(key, self.action_repeat))
+        info = {name: value / count for name, value in info_sum.items()}
+        info["scenario_id"] = state.scenario_id
+        return obs, state, total, done, info
+
+    def _scenario_step(self, key: jax.Array, state: EnvState, actions: jax.Array):
+        """One step of the scenario's own dynamics (dispatching on the episode's scenario)."""
         if len(self.scenarios) == 1:
             return self._step_scenario(0, key, state, actions)
         lookup = np.full(len(SCENARIOS) + 1, 0, np.int32)

@@ -6,12 +6,13 @@ from demaddpg.envs.core import Env
 from demaddpg.envs.scenarios import SCENARIOS, scenario_params
 
 
-def make(scenario: str, **overrides) -> Env:
-    """The environment of one scenario (`SCENARIOS`), with any `ScenarioParams` field overridden."""
-    return Env((scenario_params(scenario, **overrides),))
+def make(scenario: str, action_repeat: int = 1, **overrides) -> Env:
+    """The environment of one scenario (`SCENARIOS`), with any `ScenarioParams` field overridden;
+    `action_repeat` > 1 holds every action for that many steps (`Env`)."""
+    return Env((scenario_params(scenario, **overrides),), action_repeat)
 
 
-def make_multi(scenarios: list[str] | tuple[str, ...], **overrides) -> Env:
+def make_multi(scenarios: list[str] | tuple[str, ...], action_repeat: int = 1, **overrides) -> Env:
     """An environment that draws one of `scenarios` uniformly at the start of every episode."""
     if isinstance(scenarios, str):
         scenarios = [s for s in scenarios.split(",") if s]
@@ -19,4 +20,4 @@ def make_multi(scenarios: list[str] | tuple[str, ...], **overrides) -> Env:
         raise ValueError(f"make_multi needs at least one scenario; valid scenarios: {', '.join(SCENARIOS)}")
     if len(set(scenarios)) != len(scenarios):
         raise ValueError(f"make_multi got a scenario twice: {list(scenarios)}")
-    return Env(tuple(scenario_params(s, **overrides) for s in scenarios))
+    return Env(tuple(scenario_params(s, **overrides) for s in scenarios), action_repeat)

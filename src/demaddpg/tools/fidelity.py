@@ -46,10 +46,15 @@ OPTIONS: dict[str, dict] = {
     "n-step-5": {"global_n_step": 5},
     "n-step-10": {"global_n_step": 10},
     "guided-0.25": {"guided_fraction": 0.25},
+    "repeat-5": {"action_repeat": 5},
+    "repeat-5-gamma-0.77": {"action_repeat": 5, "gamma": 0.774},
+    "repeat-3": {"action_repeat": 3},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
-the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule."""
+the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule. The `repeat-k`
+options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
+others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time."""
 DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step")
 
 
@@ -96,7 +101,7 @@ def cell_config(f: Fidelity, scene: str, option: str, algo: str) -> TrainConfig 
         return None
     return TrainConfig(**SCENES[scene], **ALGOS[algo], **overrides, seeds=f.seeds, episodes=f.episodes,
                        batch_size=f.batch_size, hidden=tuple(f.hidden),
-                       learning_starts=f.learning_starts, eval_every=f.eval_every, eval_episodes=100,
+                       learning_starts=max(f.batch_size, f.learning_starts // overrides.get("action_repeat", 1)), eval_every=f.eval_every, eval_episodes=100,
                        final_eval_episodes=f.eval_episodes, progress=False)
 
 

@@ -77,6 +77,8 @@ class TrainConfig:
     """Standard deviation σ of the exploration noise's steps (actions are then clipped to [-1, 1])."""
     guided_fraction: float = 0.0
     """Fraction of exploration segments (per env) whose actions come from the scripted greedy blocker plus the exploration noise instead of the policy, so the replay holds blocking transitions; the policy is still learned off-policy from the replay alone and evaluated on its own (the paper: 0; built-in scenarios only)."""
+    action_repeat: int = 1
+    """Action repeat: every policy decision is held for this many environment steps; a stored transition sums the rewards over them, gamma and learning_starts count decisions, train_every / global_interval / local_interval stay environment steps (rounded up to whole decisions). The paper: 1; built-in scenarios only."""
     ou_theta: float = 0.15
     """Ornstein-Uhlenbeck noise: mean reversion θ per step."""
     target_noise: float = 0.2
@@ -161,6 +163,8 @@ class TrainConfig:
             value = getattr(self, name)
             if value is not None:
                 kwargs[name] = value
+        if self.action_repeat != 1:
+            kwargs["action_repeat"] = self.action_repeat
         return kwargs
 
 
@@ -193,7 +197,8 @@ def make_env(config: TrainConfig, scenario: str | None = None):
     return make(names[0], **kwargs) if len(names) == 1 else make_multi(list(names), **kwargs)
 
 
-BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa")
+BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa",
+                 "action_repeat")
 """TrainConfig fields that only mean something for the built-in scenarios."""
 DEFAULT_EPISODE_STEPS = 25
 
@@ -228,6 +233,8 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
+    if config.action_repeat < 1:
+        raise ValueError(f"action_repeat must be >= 1, got {config.action_repeat}")
     if config.schedule not in SCHEDULES:
         raise ValueError(f"unknown schedule {config.schedule!r}; valid schedules: {', '.join(SCHEDULES)}")
     if config.env:

@@ -5,7 +5,9 @@ Per seed: means over `episodes` of the global return, the local return and the p
 threat; across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, random and greedy
 play the very episodes the learned policy played (same keys, so the same scenes and bystander
 draws), and `paired` holds learned − baseline with its 95% CI: over seeds when the run has
-several (the per-seed mean differences), else over episodes.
+several (the per-seed mean differences), else over episodes. A run with `action_repeat` k > 1
+plays its episodes in the k-step env while the scripted policies act every step; both start from
+the same scenes, but the bystanders' later draws use the step keys differently.
 """
 
 from __future__ import annotations
@@ -82,9 +84,11 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
         learned = _learned_episodes(trainer.spec, env, learner.actors, keys, episodes)
         result["policies"] = {"learned": _policy_summary(learned)}
         if baselines:
+            # The scripted policies act every step whatever the learner's action repeat: the yardstick stays the task's.
+            scripted_env = make_env(dataclasses.replace(target, action_repeat=1))
             result["paired"] = {}
             for name in POLICIES:
-                scripted = _scripted_episodes(env, policy_fn(name), keys, episodes)
+                scripted = _scripted_episodes(scripted_env, policy_fn(name), keys, episodes)
                 result["policies"][name] = _policy_summary(scripted)
                 result["paired"][name] = _paired(learned, scripted)
     suffix = "__baselines" if baselines else ""

@@ -80,17 +80,21 @@ class Plan:
 
 
 def update_counts(config: TrainConfig) -> tuple[int, int, int]:
-    """(segment_steps, critic_steps, actor_steps) of the config's schedule, E envs included."""
+    """(segment_steps, critic_steps, actor_steps) of the config's schedule, E envs included;
+    segment_steps counts decisions, the config's intervals environment steps (so with action
+    repeat k a phase still follows every train_every environment steps, rounded up to whole decisions)."""
     e = config.num_envs
     delay = config.policy_delay if (config.td3 or config.algo == "matd3") else 1
+    decisions = lambda env_steps: -(-env_steps // config.action_repeat)
     if config.schedule == "interval":
         if config.algo == "de_maddpg":
-            steps = math.lcm(config.global_interval, config.local_interval)
-            return steps, e * steps // config.global_interval, e * steps // config.local_interval
-        return config.local_interval, delay * e, e
+            global_every, local_every = decisions(config.global_interval), decisions(config.local_interval)
+            steps = math.lcm(global_every, local_every)
+            return steps, e * steps // global_every, e * steps // local_every
+        return decisions(config.local_interval), delay * e, e
     if config.algo == "de_maddpg":
-        return config.train_every, e * config.global_updates, e * config.local_updates
-    return config.train_every, e * config.baseline_updates * delay, e * config.baseline_updates
+        return decisions(config.train_every), e * config.global_updates, e * config.local_updates
+    return decisions(config.train_every), e * config.baseline_updates * delay, e * config.baseline_updates
 
 
 def make_plan(config: TrainConfig, max_steps: int) -> Plan:

@@ -1,0 +1,157 @@
+"""Action repeat (`Env.action_repeat`, `--action-repeat`): one decision step is k scenario steps
+with the same actions, checked against k plain steps; the episode's end inside a decision step;
+the schedule in decisions; a trained run evaluated beside scripted policies that act every step."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from demaddpg.envs import make
+from demaddpg.envs.rollout import episode
+from demaddpg.training.config import TrainConfig, resolve
+from demaddpg.training.schedule import make_plan
+
+pytestmark = pytest.mark.usefixtures("fast_compile")
+
+
+def _plain_steps(env, key, state, actions, k):
+    """k plain steps with the keys a k-step decision uses, stopping at the episode's end."""
+    rewards, infos = [], []
+    for inner_key in jax.random.split(key, k):
+        obs, state, reward, done, info = env.step(inner_key, state, actions)
+        rewards.append(reward)
+        infos.append(info)
+        if bool(done.episode_over):
+            break
+    return obs, state, rewards, infos, done
+
+
+def test_one_decision_is_k_plain_steps_with_its_split_keys():
+    plain = make("random_landmarks")
+    repeated = dataclasses.replace(plain, action_repeat=5)
+    _, state = plain.reset(jax.random.key(3))
+    actions = jax.random.uniform(jax.random.key(4), (4, 2), minval=-1.0, maxval=1.0)
+    key = jax.random.key(5)
+    obs, next_state, reward, done, info = jax.jit(repeated.step)(key, state, actions)
+    want_obs, want_state, rewards, infos, want_done = _plain_steps(plain, key, state, actions, 5)
+    np.testing.assert_allclose(obs, want_obs, atol=1e-6)
+    np.testing.assert_allclose(next_state.guard_pos, want_state.guard_pos, atol=1e-6)
+    np.testing.assert_allclose(next_state.bystander_pos, want_state.bystander_pos, atol=1e-6)
+    assert int(next_state.t) == 5 and not bool(done.episode_over) and not bool(want_done.episode_over)
+    np.testing.assert_allclose(reward.global_, sum(float(r.global_) for r in rewards), rtol=1e-6)
+    np.testing.assert_allclose(reward.local, np.sum([np.asarray(r.local) for r in rewards], axis=0))
+    np.testing.assert_allclose(reward.total, np.sum([np.asarray(r.total) for r in rewards], axis=0), rtol=1e-6)
+    for name in ("residual_threat", "total_threat", "guards_in_band"):
+        np.testing.assert_allclose(info[name], np.mean([float(i[name]) for i in infos]), rtol=1e-6)
+    assert int(info["scenario_id"]) == int(infos[-1]["scenario_id"])
+
+
+def test_the_last_decision_of_an_episode_stops_at_its_truncation():
+    # 25 steps in decisions of 4: six full ones, then one of a single step that truncates.
+    plain = make("shopping_mall")
+    repeated = dataclasses.replace(plain, action_repeat=4)
+    assert repeated.max_steps == 7 and plain.max_steps == 25
+    _, state = plain.reset(jax.random.key(0))
+    actions = jnp.full((4, 2), 0.2)
+    plain_state, total = state, 0.0
+    key = jax.random.key(1)
+    for t, step_key in enumerate(jax.random.split(key, 7)):
+        _, state, reward, done, _ = repeated.step(step_key, state, actions)
+        _, plain_state, rewards, _, plain_done = _plain_steps(plain, step_key, plain_state, actions, 4)
+        assert len(rewards) == (1 if t == 6 else 4)
+        np.testing.assert_allclose(reward.global_, sum(float(r.global_) for r in rewards), rtol=1e-5, atol=1e-7)
+        assert bool(done.truncated) == (t == 6) == bool(plain_done.truncated)
+        total += float(reward.global_)
+    assert int(state.t) == 25
+    np.testing.assert_allclose(state.guard_pos, plain_state.guard_pos, atol=1e-5)
+
+
+def test_a_termination_inside_a_decision_ends_it_there():
+    # The VIP starts 0.05 from its goal: the first step terminates; the other four change nothing.
+    plain = make("shopping_mall", terminate_on_goal=True, vip_start=(0.0, 0.0), vip_goal=(0.0, 0.05))
+    repeated = dataclasses.replace(plain, action_repeat=5)
+    _, state = plain.reset(jax.random.key(0))
+    actions = jnp.full((4, 2), 1.0)
+    key = jax.random.key(2)
+    _, one_state, one_reward, one_done, _ = plain.step(jax.random.split(key, 5)[0], state, actions)
+    _, got_state, got_reward, got_done, _ = repeated.step(key, state, actions)
+    assert bool(one_done.terminated) and bool(got_done.terminated)
+    assert int(got_state.t) == 1
+    np.testing.assert_allclose(got_state.guard_pos, one_state.guard_pos)
+    np.testing.assert_allclose(got_reward.global_, one_reward.global_)
+    np.testing.assert_allclose(got_reward.local, one_reward.local)
+
+
+def test_an_episode_of_decisions_sums_the_held_plain_episode():
+    # Pie-in-the-Face draws nothing after reset, so the held plain rollout is the same episode.
+    plain = make("pie_in_the_face")
+    repeated = dataclasses.replace(plain, action_repeat=5)
+
+    def policy(key, env, state, obs):
+        return jnp.tanh(3.0 * obs[:, 4:6])  # towards the VIP: depends on the state
+
+    key = jax.random.key(7)
+    _, rewards, _, _ = episode(repeated, policy, key)
+    assert rewards.global_.shape == (5,)
+    key_reset, _ = jax.random.split(key)
+    obs, state = plain.reset(key_reset)
+    total_global, total_local = 0.0, np.zeros(4)
+    for t in range(25):
+        if t % 5 == 0:
+            actions = policy(None, plain, state, obs)
+        obs, state, reward, _, _ = plain.step(jax.random.key(t), state, actions)
+        total_global += float(reward.global_)
+        total_local += np.asarray(reward.local)
+    np.testing.assert_allclose(float(rewards.global_.sum()), total_global, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(rewards.local.sum(0)), total_local)
+
+
+def test_bad_action_repeat_is_refused():
+    with pytest.raises(ValueError, match="action_repeat must be an integer >= 1"):
+        make("shopping_mall", action_repeat=0)
+    with pytest.raises(ValueError, match="action_repeat must be >= 1"):
+        resolve(TrainConfig(action_repeat=0, episodes=100))
+    with pytest.raises(ValueError, match="only apply to the built-in scenarios"):
+        resolve(TrainConfig(env="test_own_env:line_env", action_repeat=5, episodes=100))
+
+
+def test_the_schedule_counts_decisions_and_keeps_a_phase_per_episode():
+    config = resolve(TrainConfig(action_repeat=5, episodes=1000, learning_starts=2048))
+    plan = make_plan(config, make("shopping_mall", action_repeat=5).max_steps)
+    assert plan.max_steps == 5 and plan.segment_steps == 5  # train_every 25 env steps = 5 decisions
+    assert (plan.critic_steps, plan.actor_steps) == (4 * 8, 2 * 8)
+    assert plan.total_transitions == 1000 * 5 * 1  # episodes x decisions, E envs included in segments
+    interval = resolve(TrainConfig(action_repeat=3, schedule="interval", episodes=1000, learning_starts=2048))
+    interval_plan = make_plan(interval, 9)
+    # global every 4 env steps -> 2 decisions, local every 2 -> 1 decision: segments of 2 decisions.
+    assert (interval_plan.segment_steps, interval_plan.critic_steps, interval_plan.actor_steps) == (2, 8, 16)
+
+
+def test_a_repeated_run_is_judged_against_scripted_policies_acting_every_step(tmp_path):
+    from demaddpg.training.evaluation import evaluate_run
+    from demaddpg.training.loop import train_run
+
+    config = TrainConfig(preset="smoke", episodes=40, num_envs=4, batch_size=64, hidden=(16, 16), eval_every=40,
+                         eval_episodes=4, final_eval_episodes=8, learning_starts=64, action_repeat=5,
+                         scenario="random_landmarks", progress=False, run_root=str(tmp_path))
+    run = train_run(config)
+    saved = json.load(open(os.path.join(run, "config.json")))
+    assert saved["action_repeat"] == 5
+    repeated = evaluate_run(run, episodes=16, baselines=True)
+    # The same learner, evaluated as if it acted every step: only the learned row may change.
+    plain_run = str(tmp_path / "plain")
+    shutil.copytree(run, plain_run)
+    with open(os.path.join(plain_run, "config.json"), "w") as f:
+        json.dump(dict(saved, action_repeat=1), f)
+    plain = evaluate_run(plain_run, episodes=16, baselines=True)
+    for name in ("noop", "random", "greedy"):
+        assert repeated["policies"][name] == plain["policies"][name]
+    assert repeated["policies"]["learned"] != plain["policies"]["learned"]
