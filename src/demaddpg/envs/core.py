@@ -16,8 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from demaddpg.envs import physics, threat
+from demaddpg.envs import control, physics, threat
 from demaddpg.envs.scenarios import SCENARIOS, ScenarioParams
+
+
+ACTION_SPACES = ("force", "goal")
+"""What an action means: `force` (SPEC §1.2: force = 5 · clip(u)) or `goal` (a place relative to the VIP, steered to)."""
 
 
 @struct.dataclass
@@ -103,16 +107,22 @@ class Env:
     All scenarios of one env share N, K, M and `max_steps` (the observation layout).
     With `action_repeat = k > 1` one `step` holds the actions for k steps of the scenario
     (action repeat, the agent's decision interval): its rewards are the sums over those steps,
-    its info the means, and an episode lasts ceil(max_steps / k) of these decision steps. The
-    scenario's rules are untouched; only how often the agents choose changes.
+    its info the means, and an episode lasts ceil(max_steps / k) of these decision steps. With
+    `action_space = "goal"` an action is a place to stand relative to the VIP
+    (`control.goal_targets`), which the fixed steering controller of the greedy blocker turns
+    into the force action of every step (`control.steer`). Neither touches the scenario's rules;
+    they change what the agents choose and how often.
     """
 
     scenarios: tuple[ScenarioParams, ...]
     action_repeat: int = 1
+    action_space: str = "force"
 
     def __post_init__(self):
         if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {self.action_repeat!r}")
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(f"unknown action_space {self.action_space!r}; valid: {', '.join(ACTION_SPACES)}")
         first = self.scenarios[0]
         for s in self.scenarios[1:]:
             for field in ("num_guards", "num_bystanders", "num_visible", "max_steps"):
@@ -306,6 +316,9 @@ class Env:
         p = self.scenarios[index]
         n, k = p.num_guards, p.num_bystanders
         key_walk, key_noise = jax.random.split(key)
+        if self.action_space == "goal":
+            targets = control.goal_targets(p, state.vip_pos, actions.astype(jnp.float32))
+            actions = control.steer(p, state.guard_pos, state.guard_vel, targets)
         guard_force = p.guard_sensitivity * jnp.clip(actions.astype(jnp.float32), -1.0, 1.0)
 
         vip_free = ~jnp.any(jnp.sum(jnp.square(state.bystander_pos - state.vip_pos), axis=-1) < p.vip_stop_radius**2)

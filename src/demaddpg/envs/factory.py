@@ -6,13 +6,15 @@ from demaddpg.envs.core import Env
 from demaddpg.envs.scenarios import SCENARIOS, scenario_params
 
 
-def make(scenario: str, action_repeat: int = 1, **overrides) -> Env:
+def make(scenario: str, action_repeat: int = 1, action_space: str = "force", **overrides) -> Env:
     """The environment of one scenario (`SCENARIOS`), with any `ScenarioParams` field overridden;
-    `action_repeat` > 1 holds every action for that many steps (`Env`)."""
-    return Env((scenario_params(scenario, **overrides),), action_repeat)
+    `action_repeat` > 1 holds every action for that many steps, `action_space="goal"` makes an
+    action a place to stand relative to the VIP (`Env`)."""
+    return Env((scenario_params(scenario, **overrides),), action_repeat, action_space)
 
 
-def make_multi(scenarios: list[str] | tuple[str, ...], action_repeat: int = 1, **overrides) -> Env:
+def make_multi(scenarios: list[str] | tuple[str, ...], action_repeat: int = 1, action_space: str = "force",
+               **overrides) -> Env:
     """An environment that draws one of `scenarios` uniformly at the start of every episode."""
     if isinstance(scenarios, str):
         scenarios = [s for s in scenarios.split(",") if s]
@@ -20,4 +22,4 @@ def make_multi(scenarios: list[str] | tuple[str, ...], action_repeat: int = 1, *
         raise ValueError(f"make_multi needs at least one scenario; valid scenarios: {', '.join(SCENARIOS)}")
     if len(set(scenarios)) != len(scenarios):
         raise ValueError(f"make_multi got a scenario twice: {list(scenarios)}")
-    return Env(tuple(scenario_params(s, **overrides) for s in scenarios), action_repeat)
+    return Env(tuple(scenario_params(s, **overrides) for s in scenarios), action_repeat, action_space)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from demaddpg.envs import physics, threat
+from demaddpg.envs.control import steer
 from demaddpg.envs.core import Env, EnvState
 from demaddpg.envs.scenarios import ScenarioParams
 
@@ -23,10 +24,6 @@ BLOCK_GAP = 0.14
 """A blocking guard stands this far in front of its bystander: guard + bystander radius (0.13) plus 0.01 of air."""
 BLOCK_MAX = 0.3
 """Blocking guards stay within this distance of the VIP (the middle of the reward band)."""
-STEER_GAIN = 0.5
-"""Fraction of the remaining distance to its target a guard closes per step (exponential, no overshoot)."""
-STEER_MAX_SPEED = 1.5
-"""Speed cap of the steering controller: from it the guard can still brake within one step's approach."""
 DETOUR_CLEARANCE = 0.18
 """A straight path passing closer than this to the VIP (contact at 0.13) would shove it: go around instead
 (bystanders: contact distance + 0.03)."""
@@ -93,22 +90,6 @@ def greedy_assignment(p: ScenarioParams, state: EnvState) -> tuple[jax.Array, ja
     init = (slot_points(p, vip), jnp.full(n, -1, jnp.int32))
     (target, assigned), _ = jax.lax.scan(visit, init, order)
     return target, assigned
-
-
-def steer(p: ScenarioParams, pos: jax.Array, vel: jax.Array, target: jax.Array) -> jax.Array:
-    """`actions: [N, 2]` of a damped controller driving guards at `pos, vel: [N, 2]` to `target`.
-
-    It asks for the velocity that closes `STEER_GAIN` of the gap in one step (capped at
-    `STEER_MAX_SPEED`), inverts the MPE update `v' = (1 − damping) v + F dt` for the force, and
-    scales the action down as a whole when it exceeds the unit disc, so the direction is kept.
-    """
-    wanted = STEER_GAIN / p.dt * (target - pos)
-    speed = physics.safe_norm(wanted, keepdims=True)
-    wanted = jnp.where(speed > STEER_MAX_SPEED, wanted / jnp.where(speed > 0, speed, 1.0) * STEER_MAX_SPEED, wanted)
-    force = (wanted - (1.0 - p.damping) * vel) / p.dt
-    action = force / p.guard_sensitivity
-    size = physics.safe_norm(action, keepdims=True)
-    return jnp.where(size > 1.0, action / jnp.where(size > 0, size, 1.0), action)
 
 
 def detour(p: ScenarioParams, vip: jax.Array, bystanders: jax.Array, pos: jax.Array, target: jax.Array) -> jax.Array:

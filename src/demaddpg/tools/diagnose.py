@@ -314,6 +314,9 @@ def diagnose_run(run_dir: str, episodes: int = 200, seed_index: int = 0, horizon
     config = rundir.read_config(run_dir)
     if config.env:
         raise ValueError(f"diagnosis needs a built-in scenario; {run_dir} trained on the own env {config.env!r}")
+    if config.action_repeat != 1 or config.action_space != "force":
+        raise ValueError(f"diagnosis compares one-step force actions (greedy's, noop's, the policy's) in the critics; "
+                         f"{run_dir} acts with action_repeat={config.action_repeat}, action_space={config.action_space!r}")
     if not 0 <= seed_index < config.seeds:
         raise ValueError(f"seed_index must be in [0, {config.seeds}), got {seed_index}")
     trainer, learners = load_run_learner(run_dir)

@@ -49,12 +49,15 @@ OPTIONS: dict[str, dict] = {
     "repeat-5": {"action_repeat": 5},
     "repeat-5-gamma-0.77": {"action_repeat": 5, "gamma": 0.774},
     "repeat-3": {"action_repeat": 3},
+    "goal-actions": {"action_space": "goal"},
+    "goal-actions-n-step-5": {"action_space": "goal", "global_n_step": 5},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
 the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule. The `repeat-k`
 options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
-others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time."""
+others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time.
+`goal-actions` makes an action a place to stand relative to the VIP, steered to by a fixed controller (`--action-space goal`)."""
 DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step")
 
 

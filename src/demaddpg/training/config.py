@@ -79,6 +79,8 @@ class TrainConfig:
     """Fraction of exploration segments (per env) whose actions come from the scripted greedy blocker plus the exploration noise instead of the policy, so the replay holds blocking transitions; the policy is still learned off-policy from the replay alone and evaluated on its own (the paper: 0; built-in scenarios only)."""
     action_repeat: int = 1
     """Action repeat: every policy decision is held for this many environment steps; a stored transition sums the rewards over them, gamma and learning_starts count decisions, train_every / global_interval / local_interval stay environment steps (rounded up to whole decisions). The paper: 1; built-in scenarios only."""
+    action_space: Literal["force", "goal"] = "force"
+    """What the policy's action means: force (the paper, SPEC §1.2) or goal, a place to stand relative to the VIP (±band_max per axis) that the greedy blocker's fixed steering controller turns into each step's force; built-in scenarios only."""
     ou_theta: float = 0.15
     """Ornstein-Uhlenbeck noise: mean reversion θ per step."""
     target_noise: float = 0.2
@@ -165,6 +167,8 @@ class TrainConfig:
                 kwargs[name] = value
         if self.action_repeat != 1:
             kwargs["action_repeat"] = self.action_repeat
+        if self.action_space != "force":
+            kwargs["action_space"] = self.action_space
         return kwargs
 
 
@@ -198,7 +202,7 @@ def make_env(config: TrainConfig, scenario: str | None = None):
 
 
 BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa",
-                 "action_repeat")
+                 "action_repeat", "action_space")
 """TrainConfig fields that only mean something for the built-in scenarios."""
 DEFAULT_EPISODE_STEPS = 25
 
@@ -233,6 +237,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
+    if config.action_space not in ("force", "goal"):
+        raise ValueError(f"unknown action_space {config.action_space!r}; valid: force, goal")
+    if config.guided_fraction > 0.0 and config.action_space != "force":
+        raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
     if config.action_repeat < 1:
         raise ValueError(f"action_repeat must be >= 1, got {config.action_repeat}")
     if config.schedule not in SCHEDULES:

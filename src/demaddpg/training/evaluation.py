@@ -6,8 +6,9 @@ threat; across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, 
 play the very episodes the learned policy played (same keys, so the same scenes and bystander
 draws), and `paired` holds learned − baseline with its 95% CI: over seeds when the run has
 several (the per-seed mean differences), else over episodes. A run with `action_repeat` k > 1
-plays its episodes in the k-step env while the scripted policies act every step; both start from
-the same scenes, but the bystanders' later draws use the step keys differently.
+or `action_space` goal plays its episodes in its own env while the scripted policies act with
+forces every step; both start from the same scenes (with k > 1 the bystanders' later draws use the
+step keys differently).
 """
 
 from __future__ import annotations
@@ -84,8 +85,9 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
         learned = _learned_episodes(trainer.spec, env, learner.actors, keys, episodes)
         result["policies"] = {"learned": _policy_summary(learned)}
         if baselines:
-            # The scripted policies act every step whatever the learner's action repeat: the yardstick stays the task's.
-            scripted_env = make_env(dataclasses.replace(target, action_repeat=1))
+            # The scripted policies act with forces every step whatever the learner's action repeat and space:
+            # the yardstick stays the task's.
+            scripted_env = make_env(dataclasses.replace(target, action_repeat=1, action_space="force"))
             result["paired"] = {}
             for name in POLICIES:
                 scripted = _scripted_episodes(scripted_env, policy_fn(name), keys, episodes)
