@@ -1,6 +1,8 @@
-"""Action repeat (`Env.action_repeat`, `--action-repeat`): one decision step is k scenario steps
-with the same actions, checked against k plain steps; the episode's end inside a decision step;
-the schedule in decisions; a trained run evaluated beside scripted policies that act every step."""
+"""Action repeat (`Env.action_repeat`, `--action-repeat`) and goal actions (`Env.action_space`,
+`--action-space goal`): one decision step is k scenario steps with the same actions, checked
+against k plain steps; the episode's end inside a decision step; the schedule in decisions; a goal
+action steered to by hand-worked numbers; trained runs evaluated beside scripted policies that act
+with forces every step."""
 
 from __future__ import annotations
 
@@ -135,22 +137,57 @@ def test_the_schedule_counts_decisions_and_keeps_a_phase_per_episode():
     assert (interval_plan.segment_steps, interval_plan.critic_steps, interval_plan.actor_steps) == (2, 8, 16)
 
 
-def test_a_repeated_run_is_judged_against_scripted_policies_acting_every_step(tmp_path):
+def test_a_goal_action_closes_half_the_gap_in_one_step():
+    # A guard at rest, its goal 0.05 to its right: the controller asks for velocity 0.5/dt * 0.05 = 0.25,
+    # i.e. action 0.25 / (sensitivity 5 * dt 0.1) = 0.5, and the guard moves 0.25 * dt = 0.025, half the gap.
+    goal_env = make("pie_in_the_face", action_space="goal")
+    _, state = goal_env.reset(jax.random.key(0))
+    p = goal_env.params
+    offsets = (state.guard_pos - state.vip_pos) / p.band_max
+    goals = offsets + jnp.array([0.05 / p.band_max, 0.0])
+    _, next_state, _, _, _ = goal_env.step(jax.random.key(1), state, goals)
+    np.testing.assert_allclose(next_state.guard_pos - state.guard_pos, np.tile([0.025, 0.0], (4, 1)), atol=1e-6)
+    np.testing.assert_allclose(next_state.guard_vel, np.tile([0.25, 0.0], (4, 1)), atol=1e-6)
+    # The same step with that force action in the force space.
+    force_env = make("pie_in_the_face")
+    _, forced, _, _, _ = force_env.step(jax.random.key(1), state, jnp.tile(jnp.array([0.5, 0.0]), (4, 1)))
+    np.testing.assert_allclose(next_state.guard_pos, forced.guard_pos, atol=1e-6)
+
+
+def test_a_held_goal_is_reached_and_kept():
+    goal_env = make("pie_in_the_face", action_space="goal")
+    _, state = goal_env.reset(jax.random.key(0))
+    goals = jnp.array([[0.75, 0.0], [0.0, 0.75], [-0.75, 0.0], [0.0, -0.75]])  # the band's middle, 0.3 out
+    for t in range(20):
+        _, state, reward, _, _ = goal_env.step(jax.random.key(t), state, goals)
+    np.testing.assert_allclose(state.guard_pos - state.vip_pos, 0.3 * goals / 0.75, atol=0.01)
+    np.testing.assert_array_equal(reward.local, np.zeros(4))
+
+
+def test_goal_actions_and_the_greedy_guide_are_refused_together():
+    with pytest.raises(ValueError, match="--guided-fraction needs --action-space force"):
+        resolve(TrainConfig(action_space="goal", guided_fraction=0.25, episodes=100))
+    with pytest.raises(ValueError, match="unknown action_space 'torque'; valid: force, goal"):
+        make("shopping_mall", action_space="torque")
+
+
+@pytest.mark.parametrize("overrides", [{"action_repeat": 5}, {"action_space": "goal"}], ids=["repeat", "goal"])
+def test_a_run_is_judged_against_scripted_policies_acting_with_forces_every_step(tmp_path, overrides):
     from demaddpg.training.evaluation import evaluate_run
     from demaddpg.training.loop import train_run
 
     config = TrainConfig(preset="smoke", episodes=40, num_envs=4, batch_size=64, hidden=(16, 16), eval_every=40,
-                         eval_episodes=4, final_eval_episodes=8, learning_starts=64, action_repeat=5,
+                         eval_episodes=4, final_eval_episodes=8, learning_starts=64, **overrides,
                          scenario="random_landmarks", progress=False, run_root=str(tmp_path))
     run = train_run(config)
     saved = json.load(open(os.path.join(run, "config.json")))
-    assert saved["action_repeat"] == 5
+    assert all(saved[k] == v for k, v in overrides.items())
     repeated = evaluate_run(run, episodes=16, baselines=True)
-    # The same learner, evaluated as if it acted every step: only the learned row may change.
+    # The same learner, evaluated as if its actions were forces of every step: only the learned row may change.
     plain_run = str(tmp_path / "plain")
     shutil.copytree(run, plain_run)
     with open(os.path.join(plain_run, "config.json"), "w") as f:
-        json.dump(dict(saved, action_repeat=1), f)
+        json.dump(dict(saved, action_repeat=1, action_space="force"), f)
     plain = evaluate_run(plain_run, episodes=16, baselines=True)
     for name in ("noop", "random", "greedy"):
         assert repeated["policies"][name] == plain["policies"][name]
