@@ -15,6 +15,7 @@ from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay
 from demaddpg.tools.fidelity import Fidelity
 from demaddpg.tools.sweep import SweepOptions
 from demaddpg.tools.params import Params
+from demaddpg.tools.probe import Probe
 from demaddpg.tools.report import ReportConfig
 from demaddpg.training.config import PRESETS, TrainConfig
 
@@ -271,6 +272,17 @@ def fidelity(config: Annotated[Fidelity, tyro.conf.arg(name="")] = Fidelity()) -
         raise SystemExit(f"error: {error}")
 
 
+def probe(config: Annotated[Probe, tyro.conf.arg(name="")] = Probe()) -> None:
+    """Can a network of the global critic's shape learn how much the guards block? Supervised regression of
+    T0 − T from the joint observation on states of random goal actions, scored on held-out states."""
+    from demaddpg.tools.probe import format_probe, run_probe
+
+    try:
+        print(format_probe(run_probe(config)))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+
+
 def report(config: Annotated[ReportConfig, tyro.conf.arg(name="")]) -> None:
     """The paper's Tables I–V (Markdown, LaTeX with --format md,tex), learning curves with CI bands, the
     single-seed stability plot and rliable's IQM / probability of improvement, from the run directories
@@ -323,6 +335,7 @@ def main(args: list[str] | None = None) -> None:
             "render": render,
             "diagnose": diagnose,
             "fidelity": fidelity,
+            "probe": probe,
             "sweep": sweep,
             "report": report,
             "params": params,

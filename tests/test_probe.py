@@ -1,0 +1,77 @@
+"""`demaddpg probe`: its labels recomputed from the threat functions, its fit on a learnable target,
+its scores on hand-worked cases, and the command end to end."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from demaddpg.envs import make, observe, threat
+from demaddpg.envs.heuristics import random_policy
+from demaddpg.envs.rollout import episode
+from demaddpg.tools.probe import Probe, fit, parse_hidden, probe_data, run_probe, score
+
+pytestmark = pytest.mark.usefixtures("fast_compile")
+
+
+@pytest.mark.parametrize("rule", ["center", "body"])
+def test_the_labels_are_the_blocked_threat_of_the_reached_states(rule):
+    env = make("random_landmarks", action_space="goal", occlusion=rule, layout="reference")
+    key = jax.random.key(3)
+    x, blocked = probe_data(env, key, 2)
+    assert x.shape == (50, 4 * 34) and blocked.shape == (50,)
+    p = env.params
+    kw = dict(contact=p.vip_size + p.bystander_size, radius=p.threat_radius)
+    for e, episode_key in enumerate(jax.random.split(key, 2)):
+        states, _, _, _ = episode(env, random_policy, episode_key)
+        for t in range(1, 26):
+            s = jax.tree.map(lambda v, t=t: v[t], states)
+            residual = threat.residual_threat(s.vip_pos, s.guard_pos, s.bystander_pos, rule=rule,
+                                              guard_size=p.guard_size, **kw)
+            unprotected = threat.unprotected_threat(s.vip_pos, s.bystander_pos, **kw)
+            row = e * 25 + t - 1
+            np.testing.assert_allclose(blocked[row], unprotected - residual, atol=1e-6)
+            np.testing.assert_allclose(x[row], np.asarray(observe(p, s)).reshape(-1), atol=1e-6)
+    assert np.all(blocked >= -1e-7)
+
+
+def test_fit_learns_a_target_the_network_can_represent():
+    rng = np.random.default_rng(0)
+    weights = rng.normal(size=8)
+    target = lambda x: (x @ weights + np.maximum(x[:, 0], 0.0)).astype(np.float32)
+    x, x_test = rng.normal(size=(4096, 8)).astype(np.float32), rng.normal(size=(1024, 8)).astype(np.float32)
+    predict = fit((32, 32), x, target(x), steps=1500, batch_size=256, lr=3e-3, key=jax.random.key(0))
+    assert score(predict(jnp.asarray(x_test)), target(x_test))["r2"] > 0.95
+
+
+def test_scores_on_hand_worked_predictions():
+    blocked = np.array([0.0, 0.0, 0.2, 0.4])
+    perfect = score(blocked, blocked)
+    assert perfect["r2"] == pytest.approx(1.0) and perfect["pearson"] == pytest.approx(1.0)
+    assert perfect["mean_predicted_where_blocked"] == pytest.approx(0.3)
+    assert perfect["mean_predicted_where_not"] == pytest.approx(0.0)
+    at_mean = score(np.array([0.15, 0.15, 0.15, 0.15 + 1e-9]), blocked)  # the mean of blocked
+    assert at_mean["r2"] == pytest.approx(0.0, abs=1e-6)
+    # predicting 0.2 everywhere: MSE = (0.04 + 0.04 + 0 + 0.04) / 4 = 0.03, variance 0.0275
+    flat = score(np.array([0.2, 0.2, 0.2, 0.2 + 1e-9]), blocked)
+    assert flat["r2"] == pytest.approx(1 - 0.03 / 0.0275, abs=1e-6)
+
+
+def test_the_probe_end_to_end_writes_its_result(tmp_path):
+    result = run_probe(Probe(hidden=("8x8",), train_episodes=20, test_episodes=10, steps=20, batch_size=64,
+                             out=str(tmp_path)))
+    saved = json.load(open(tmp_path / "probe.json"))
+    assert saved == json.loads(json.dumps(result))
+    assert saved["train_states"] == 500 and saved["test_states"] == 250
+    assert set(saved["networks"]) == {"8x8"} and "r2" in saved["networks"]["8x8"]["test"]
+
+
+def test_bad_probe_input_is_refused():
+    with pytest.raises(ValueError, match="written like 64x64"):
+        parse_hidden("64-64")
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        run_probe(Probe(steps=0))
