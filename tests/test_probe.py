@@ -70,6 +70,20 @@ def test_the_probe_end_to_end_writes_its_result(tmp_path):
     assert set(saved["networks"]) == {"8x8"} and "r2" in saved["networks"]["8x8"]["test"]
 
 
+def test_standardised_inputs_have_zero_mean_and_unit_spread_on_the_training_set(monkeypatch):
+    import demaddpg.tools.probe as probe
+
+    seen = []
+    real_fit = probe.fit
+    monkeypatch.setattr(probe, "fit", lambda hidden, x, y, *a, **k: seen.append(x) or real_fit(hidden, x, y, *a, **k))
+    probe.run_probe(Probe(hidden=("8x8",), train_episodes=20, test_episodes=10, steps=5, batch_size=64,
+                          standardise=True))
+    x = seen[0]
+    varying = x.std(axis=0) > 1e-3
+    np.testing.assert_allclose(x.mean(axis=0), 0.0, atol=1e-4)
+    np.testing.assert_allclose(x.std(axis=0)[varying], 1.0, atol=1e-3)
+
+
 def test_bad_probe_input_is_refused():
     with pytest.raises(ValueError, match="written like 64x64"):
         parse_hidden("64-64")

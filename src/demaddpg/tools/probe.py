@@ -52,6 +52,8 @@ class Probe:
     """Minibatch size (the critic's, SPEC §2)."""
     lr: float = 1e-3
     """Adam learning rate (the critic's, SPEC §2)."""
+    standardise: bool = False
+    """Standardise every input by the training set's mean and standard deviation first."""
     seed: int = 0
     """Seed of the episodes, the initialisation and the minibatches."""
     out: str = ""
@@ -138,8 +140,12 @@ def run_probe(p: Probe) -> dict:
     k_train, k_test, k_fit = jax.random.split(jax.random.key(p.seed), 3)
     x, y = probe_data(env, k_train, p.train_episodes)
     x_test, y_test = probe_data(env, k_test, p.test_episodes)
+    if p.standardise:
+        mean, spread = x.mean(axis=0), x.std(axis=0) + 1e-6
+        x, x_test = (x - mean) / spread, (x_test - mean) / spread
     result = {
-        "scene": f"{p.scenario} ({p.layout} layout), occlusion {p.occlusion}",
+        "scene": f"{p.scenario} ({p.layout} layout), occlusion {p.occlusion}"
+                 + (", standardised inputs" if p.standardise else ""),
         "train_states": int(len(y)), "test_states": int(len(y_test)), "steps": p.steps, "batch_size": p.batch_size,
         "blocked_share": float(np.mean(y_test > 0)), "mean_blocked": float(y_test.mean()),
         "networks": {},
