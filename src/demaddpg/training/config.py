@@ -78,7 +78,7 @@ class TrainConfig:
     guided_fraction: float = 0.0
     """Fraction of exploration segments (per env) whose actions come from the scripted greedy blocker plus the exploration noise instead of the policy, so the replay holds blocking transitions; the policy is still learned off-policy from the replay alone and evaluated on its own (the paper: 0; built-in scenarios only)."""
     action_repeat: int = 1
-    """Action repeat: every policy decision is held for this many environment steps; a stored transition sums the rewards over them, gamma and learning_starts count decisions, train_every / global_interval / local_interval stay environment steps (rounded up to whole decisions), and metrics.csv's env_steps counts decisions (stored transitions). The paper: 1; built-in scenarios only."""
+    """Action repeat: every policy decision is held for this many environment steps; a stored transition sums the rewards over them, gamma, global_n_step and learning_starts count decisions, train_every / global_interval / local_interval stay environment steps (rounded up to whole decisions), and metrics.csv's env_steps counts decisions (stored transitions). The paper: 1; built-in scenarios only."""
     action_space: Literal["force", "goal"] = "force"
     """What the policy's action means: force (the paper, SPEC §1.2) or goal, a place to stand relative to the VIP (±band_max per axis) that the greedy blocker's fixed steering controller turns into each step's force; built-in scenarios only."""
     ou_theta: float = 0.15
