@@ -8,7 +8,7 @@ pettingzoo, gymnasium nor matplotlib.
 
 from __future__ import annotations
 
-from demaddpg.envs.core import Done, Env, EnvState, Reward, entangled_reward, local_reward, observe
+from demaddpg.envs.core import ACTION_SPACES, Done, Env, EnvState, Reward, entangled_reward, local_reward, observe
 from demaddpg.envs.factory import make, make_multi
 from demaddpg.envs.rollout import evaluate_policy
 from demaddpg.envs.scenarios import DEFAULTS, SCENARIOS, ScenarioParams, scenario_params
@@ -23,7 +23,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "Done", "Env", "EnvState", "Reward", "SCENARIOS", "DEFAULTS", "ScenarioParams",
+    "ACTION_SPACES", "Done", "Env", "EnvState", "Reward", "SCENARIOS", "DEFAULTS", "ScenarioParams",
     "entangled_reward", "evaluate_policy", "local_reward", "make", "make_multi", "observe", "parallel_env",
     "scenario_params",
 ]

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from demaddpg.algos import ALGORITHMS
-from demaddpg.envs import SCENARIOS
+from demaddpg.envs import ACTION_SPACES, SCENARIOS
 
 ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
@@ -237,8 +237,8 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
-    if config.action_space not in ("force", "goal"):
-        raise ValueError(f"unknown action_space {config.action_space!r}; valid: force, goal")
+    if config.action_space not in ACTION_SPACES:
+        raise ValueError(f"unknown action_space {config.action_space!r}; valid: {', '.join(ACTION_SPACES)}")
     if config.guided_fraction > 0.0 and config.action_space != "force":
         raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
     if config.action_repeat < 1:
