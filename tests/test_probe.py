@@ -89,3 +89,50 @@ def test_bad_probe_input_is_refused():
         parse_hidden("64-64")
     with pytest.raises(ValueError, match="steps must be >= 1"):
         run_probe(Probe(steps=0))
+
+
+def test_the_smoothed_blocked_amount_matches_the_normal_law_on_a_hand_worked_scene():
+    # Body rule, one threatening bystander at (0.3, 0) from the VIP at the origin, one guard at
+    # (0.15, d) beside the middle of the line of sight, the other guards and bystanders far away.
+    # The guard's disc (radius r) meets the segment iff |d + ε_y| < r (ε_x keeps it between the
+    # ends), so the smoothed amount is p Φ((r − d)/σ) − p Φ((−r − d)/σ), p = 0.01^(0.3/0.4).
+    from types import SimpleNamespace
+
+    from scipy.stats import norm
+
+    from demaddpg.envs.scenarios import scenario_params
+    from demaddpg.tools.probe import blocked_amount, smoothed_blocked
+
+    p = scenario_params("random_landmarks", occlusion="body")
+    r, d, sigma = p.guard_size, 0.05, 0.03
+    guards = jnp.array([[0.15, d], [5.0, 5.0], [-5.0, 5.0], [5.0, -5.0]])
+    bystanders = jnp.array([[0.3, 0.0]] + [[-3.0 - k, 3.0] for k in range(p.num_bystanders - 1)])
+    states = SimpleNamespace(vip_pos=jnp.zeros((1, 2)), guard_pos=guards[None], bystander_pos=bystanders[None])
+    chance = 0.01 ** (0.3 / p.threat_radius)
+    assert float(blocked_amount(p, states.vip_pos[0], guards, bystanders)) == pytest.approx(chance, rel=1e-5)
+    got = float(smoothed_blocked(p, states, sigma, jax.random.key(0), samples=8192)[0])
+    expected = chance * (norm.cdf((r - d) / sigma) - norm.cdf((-r - d) / sigma))
+    assert got == pytest.approx(expected, rel=0.03)
+    # A resolution far finer than the scene gives back the exact amount.
+    assert float(smoothed_blocked(p, states, 1e-6, jax.random.key(0), samples=8)[0]) == pytest.approx(chance, rel=1e-5)
+
+
+def test_the_ceiling_falls_as_the_resolution_coarsens_and_is_exact_at_a_fine_one():
+    from demaddpg.tools.probe import probe_states, resolution_ceiling
+
+    env = make("random_landmarks", action_space="goal", layout="reference")
+    states, blocked = probe_states(env, jax.random.key(4), 40)
+    ceiling = resolution_ceiling(env.params, states, blocked, (1e-6, 0.02, 0.08), jax.random.key(5))
+    assert ceiling["1e-06"]["r2"] == pytest.approx(1.0, abs=1e-4)
+    assert 1.0 > ceiling["0.02"]["r2"] > ceiling["0.08"]["r2"]
+
+
+def test_the_probe_fits_the_entity_networks_and_reports_the_ceiling(tmp_path):
+    result = run_probe(Probe(hidden=("8x8",), networks=("mlp", "entity", "entity-displacements"), train_episodes=20,
+                             test_episodes=10, steps=5, batch_size=64, ceiling_sigmas=(0.02,)))
+    assert set(result["networks"]) == {"8x8", "entity 8x8", "entity-displacements 8x8"}
+    assert set(result["ceiling"]) == {"0.02"} and -1.0 <= result["ceiling"]["0.02"]["r2"] <= 1.0
+    with pytest.raises(ValueError, match="valid networks: mlp, entity, entity-displacements"):
+        run_probe(Probe(networks=("attention",)))
+    with pytest.raises(ValueError, match="mlp network only"):
+        run_probe(Probe(networks=("entity",), standardise=True, train_episodes=2, test_episodes=2))

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from demaddpg.algos.networks import MLP, Params, actor_apply, critic_apply, init_stacked
+from demaddpg.algos.networks import MLP, EntityCritic, Params, actor_apply, critic_apply, init_stacked
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,10 @@ class AlgoSpec:
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (paper: 1)."""
     critic_balance: str = "none"
     """de_maddpg: how the actor objective puts the two critics on one scale: none (the paper), value-scale, grad-norm."""
+    global_critic: str = "mlp"
+    """de_maddpg: network of the global critic, mlp (the paper) or entity (`EntityCritic`)."""
+    num_visible: int = 0
+    """Bystanders in each observation (the built-in layout), read by the entity critic."""
 
     @property
     def centralised(self) -> bool:
@@ -76,6 +80,14 @@ class AlgoSpec:
     @property
     def critic_model(self) -> MLP:
         return MLP(hidden=self.hidden, out=1)
+
+    @property
+    def global_critic_model(self) -> MLP | EntityCritic:
+        """de_maddpg's global critic network (the baselines' centralised critics are `critic_model`)."""
+        if self.global_critic == "entity":
+            return EntityCritic(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim,
+                                num_visible=self.num_visible, hidden=self.hidden)
+        return self.critic_model
 
     @property
     def local_input_dim(self) -> int:
@@ -197,9 +209,9 @@ def apply_per_agent(spec: AlgoSpec, critics: Params, inputs: jax.Array) -> jax.A
     return jax.vmap(jax.vmap(apply, in_axes=(0, None)), in_axes=(0, 0))(critics, inputs)
 
 
-def apply_twins(spec: AlgoSpec, critic: Params, inputs: jax.Array) -> jax.Array:
-    """One (twin) critic on shared inputs. critic: [K], inputs: [..., D] -> q: [K, ...]."""
-    return jax.vmap(lambda p: critic_apply(spec.critic_model, p, inputs))(critic)
+def apply_twins(model: MLP | EntityCritic, critic: Params, inputs: jax.Array) -> jax.Array:
+    """One (twin) critic network on shared inputs. critic: [K], inputs: [..., D] -> q: [K, ...]."""
+    return jax.vmap(lambda p: critic_apply(model, p, inputs))(critic)
 
 
 def first_twin(critic: Params) -> Params:

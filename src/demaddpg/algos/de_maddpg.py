@@ -18,7 +18,7 @@ from flax import struct
 
 from demaddpg.algos.common import (
     AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
-    local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
+    joint_with_own_policy, local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
 )
 from demaddpg.algos.networks import (
     Params, critic_apply, critic_from_first_preactivation, first_layer, init_stacked, target_critic_init,
@@ -49,7 +49,7 @@ def init(spec: AlgoSpec, key: jax.Array) -> Learner:
     k_actor, k_global, k_global_target, k_local, k_local_target = jax.random.split(key, 5)
     critic_tx = optimiser(spec.critic_lr, spec.grad_clip)
     actors = init_actors(spec, k_actor)
-    global_critic = init_stacked(spec.critic_model, k_global, (spec.num_twins,), spec.central_input_dim)
+    global_critic = init_stacked(spec.global_critic_model, k_global, (spec.num_twins,), spec.central_input_dim)
     local_critics = init_stacked(spec.critic_model, k_local, (spec.num_agents,), spec.local_input_dim)
     return Learner(
         actors=actors, target_actors=actors,
@@ -71,9 +71,9 @@ def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, 
     """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
     reward, next_obs, discount = global_bootstrap(batch, spec.gamma)
     next_a = target_actions(spec, learner.target_actors, next_obs, key)
-    next_q = apply_twins(spec, learner.target_global_critic, central_inputs(spec, next_obs, next_a, batch.goal))
+    next_q = apply_twins(spec.global_critic_model, learner.target_global_critic, central_inputs(spec, next_obs, next_a, batch.goal))
     y = reward + discount * next_q.min(axis=0)  # [B]
-    q = apply_twins(spec, global_critic, central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
+    q = apply_twins(spec.global_critic_model, global_critic, central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
     delta = q - jax.lax.stop_gradient(y)
     loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))
     return loss, jnp.abs(delta).mean(axis=0)
@@ -95,14 +95,22 @@ def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.
     depends on own[:, i] only, so gradients of the sums reach each agent's own action alone.
 
     Agent i's joint input differs from the minibatch's only in a_i and the first layer is linear,
-    so its first pre-activation is the minibatch's plus (own_i − a_i) W_{a_i}: one first-layer
-    product serves all N agents instead of N products on N joint inputs.
+    so for the MLP its first pre-activation is the minibatch's plus (own_i − a_i) W_{a_i}: one
+    first-layer product serves all N agents instead of N products on N joint inputs. The entity
+    critic is applied to the N joint inputs.
     """
     critic = first_twin(learner.global_critic)
-    kernel, bias = first_layer(critic)
-    shared = central_inputs(spec, batch.obs, batch.actions, batch.goal) @ kernel + bias  # [B, H]
-    swapped = jnp.einsum("bna,nah->nbh", own - batch.actions, central_action_rows(spec, kernel))  # [N(i), B, H]
-    q_global = critic_from_first_preactivation(critic, shared + swapped)
+    if spec.global_critic == "entity":
+        joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
+        n = spec.num_agents
+        obs = jnp.broadcast_to(batch.obs, (n,) + batch.obs.shape)
+        goal = jnp.broadcast_to(batch.goal, (n,) + batch.goal.shape)
+        q_global = critic_apply(spec.global_critic_model, critic, central_inputs(spec, obs, joint, goal))
+    else:
+        kernel, bias = first_layer(critic)
+        shared = central_inputs(spec, batch.obs, batch.actions, batch.goal) @ kernel + bias  # [B, H]
+        swapped = jnp.einsum("bna,nah->nbh", own - batch.actions, central_action_rows(spec, kernel))  # [N(i), B, H]
+        q_global = critic_from_first_preactivation(critic, shared + swapped)
     q_local = apply_local(spec, learner.local_critics, local_inputs(spec, batch.obs, own, batch.goal))
     return q_global, q_local
 

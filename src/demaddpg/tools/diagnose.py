@@ -78,7 +78,7 @@ def _is_de_maddpg(spec: AlgoSpec) -> bool:
 
 def team_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
     """Q_g,1(s, a) of one state (de_maddpg). obs: [N, O], actions: [N, A], goal: [G] -> []."""
-    return critic_apply(spec.critic_model, first_twin(learner.global_critic), central_inputs(spec, obs, actions, goal))
+    return critic_apply(spec.global_critic_model, first_twin(learner.global_critic), central_inputs(spec, obs, actions, goal))
 
 
 def agent_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:

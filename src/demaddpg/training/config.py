@@ -20,6 +20,7 @@ ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
 SCHEDULES = ("per-episode", "interval")
 CRITIC_BALANCES = ("none", "value-scale", "grad-norm")
+GLOBAL_CRITICS = ("mlp", "entity")
 
 PIE_EPISODES = 10_000
 """Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
@@ -105,6 +106,8 @@ class TrainConfig:
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (the paper: 1)."""
     critic_balance: Literal["none", "value-scale", "grad-norm"] = "none"
     """de_maddpg: scale of each critic in the actor objective: none (the paper: Q_g,1 + Q_l,i), value-scale (each divided by its minibatch spread), grad-norm (each divided by its mean action-gradient size)."""
+    global_critic: Literal["mlp", "entity"] = "mlp"
+    """de_maddpg: network of the global critic: mlp (the paper: an MLP on the concatenated observations and actions) or entity (a relational network over guard-bystander pairs around the VIP, `networks.EntityCritic`; built-in scenarios only)."""
     global_n_step: int = 1
     """de_maddpg: n of the global critic's n-step TD target, summing r_g over up to n steps within the episode and the segment (the paper: 1; built-in scenarios only)."""
     policy_delay: int = 2
@@ -233,6 +236,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"guided_fraction must be in [0, 1], got {config.guided_fraction}")
     if config.guided_fraction > 0.0 and config.env:
         raise ValueError("--guided-fraction needs the built-in scenarios (the greedy blocker reads their state)")
+    if config.global_critic not in GLOBAL_CRITICS:
+        raise ValueError(f"unknown global_critic {config.global_critic!r}; valid: {', '.join(GLOBAL_CRITICS)}")
+    if config.global_critic != "mlp" and (config.algo != "de_maddpg" or config.env):
+        raise ValueError("--global-critic applies to de_maddpg's global critic on the built-in scenarios only")
     if config.global_n_step < 1:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):

@@ -139,4 +139,6 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         gamma=config.gamma, tau=config.tau, actor_lr=config.actor_lr, critic_lr=config.critic_lr,
         grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
         global_weight=config.global_weight, critic_balance=config.critic_balance,
+        global_critic=config.global_critic,
+        num_visible=(obs_dim - 8 - 2 * (num_agents - 1)) // 4 if config.global_critic == "entity" else 0,
     )
