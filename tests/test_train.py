@@ -158,7 +158,7 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out["policies"]) == {"learned", "noop", "random", "greedy"}
     for name in ("noop", "random", "greedy"):
-        for metric in ("global_return", "local_return", "residual_threat"):
+        for metric in ("global_return", "local_return", "residual_threat", "unprotected_threat"):
             learned = np.array(out["policies"]["learned"][metric]["per_seed"])
             other = np.array(out["policies"][name][metric]["per_seed"])
             diff = learned - other  # same episodes: per-seed paired differences
@@ -170,6 +170,11 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     alone = evaluate_run(run_dir, episodes=4)
     assert alone["policies"]["learned"] == out["policies"]["learned"]
     assert out["policies"]["noop"]["local_return"]["mean"] <= 0.0
+    # T0 counts every bystander's chance and T only the unblocked ones; the global return is −Σ_t T.
+    for summary in out["policies"].values():
+        unprotected, residual = (np.array(summary[m]["per_seed"]) for m in ("unprotected_threat", "residual_threat"))
+        assert np.all(unprotected >= residual - 1e-7)
+        np.testing.assert_allclose(np.array(summary["global_return"]["per_seed"]), -25 * residual, rtol=1e-4)
 
     from PIL import Image
 

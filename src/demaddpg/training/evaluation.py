@@ -2,7 +2,9 @@
 scripted policies on the same episode keys as the yardstick.
 
 Per seed: means over `episodes` of the global return, the local return and the per-step residual
-threat; across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, random and greedy
+threat T (on the built-in scenarios also the unprotected threat T0: with nothing blocked; T0 − T is
+what the guards block by line of sight, while a lower T0 means that the bystanders stand farther
+from the VIP, e.g. kept off by the guards' bodies); across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, random and greedy
 play the very episodes the learned policy played (same keys, so the same scenes and bystander
 draws), and `paired` holds learned − baseline with its 95% CI: over seeds when the run has
 several (the per-seed mean differences), else over episodes. A run with `action_repeat` k > 1
@@ -45,15 +47,19 @@ def _scripted_episodes(env, policy, keys, episodes: int):
     return jax.vmap(lambda k: episode_stats(env, policy, k, episodes))(keys)
 
 
+BUILT_IN_METRICS = EVAL_METRICS + ("unprotected_threat",)
+"""What `evaluate` reports on the built-in scenarios (own envs: EVAL_METRICS)."""
+
+
 def _policy_summary(per_episode) -> dict:
     """{metric: {mean, ci95, per_seed}} from [S, E] per-episode stats (CI over seeds)."""
-    return {m: rundir.summary_stats(np.asarray(getattr(per_episode, m)).mean(axis=1)) for m in EVAL_METRICS}
+    return {m: rundir.summary_stats(np.asarray(getattr(per_episode, m)).mean(axis=1)) for m in BUILT_IN_METRICS}
 
 
 def _paired(learned, baseline) -> dict:
     """learned − baseline on the same episodes: mean and 95% CI over seeds (S >= 2) or over episodes."""
     out = {}
-    for m in EVAL_METRICS:
+    for m in BUILT_IN_METRICS:
         diff = np.asarray(getattr(learned, m), np.float64) - np.asarray(getattr(baseline, m), np.float64)  # [S, E]
         over = diff.mean(axis=1) if diff.shape[0] >= 2 else diff[0]
         out[m] = {"mean": float(diff.mean()), "ci95": _ci95(over)}
@@ -110,14 +116,14 @@ def format_result(result: dict) -> str:
     """A table: one row per policy, and learned − baseline paired differences."""
     ci = "over seeds" if result["seeds"] >= 2 else "one seed: CI over episodes for paired differences only"
     lines = [f"{result['algo']} trained on {result['trained_on']}, evaluated on {result['scenario']} "
-             f"({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI {ci})",
-             f"  {'policy':10s} {'global return':>22s} {'local return':>22s} {'residual threat':>22s}"]
+             f"({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI {ci})"]
+    metrics = [m for m in BUILT_IN_METRICS if m in result["policies"]["learned"]]
+    digits = lambda m: 4 if m.endswith("threat") else 3
+    lines.append(f"  {'policy':10s} " + " ".join(f"{m.replace('_', ' '):>22s}" for m in metrics))
     for name, stats in result["policies"].items():
-        lines.append(f"  {name:10s} " + " ".join(f"{_cell(stats[m], 4 if m == 'residual_threat' else 3):>22s}"
-                                                 for m in EVAL_METRICS))
+        lines.append(f"  {name:10s} " + " ".join(f"{_cell(stats[m], digits(m)):>22s}" for m in metrics))
     for name, diff in result.get("paired", {}).items():
-        lines.append(f"  {'− ' + name:10s} " + " ".join(f"{_cell(diff[m], 4 if m == 'residual_threat' else 3):>22s}"
-                                                       for m in EVAL_METRICS))
+        lines.append(f"  {'− ' + name:10s} " + " ".join(f"{_cell(diff[m], digits(m)):>22s}" for m in metrics))
     if result.get("paired"):
         lines.append(f"  (− rows: learned minus that policy on the same episodes, CI over {next(iter(result['paired'].values()))['ci_over']})")
     return "\n".join(lines)
