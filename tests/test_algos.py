@@ -93,6 +93,38 @@ def test_local_target_uses_local_reward():
     np.testing.assert_allclose(loss, np.mean((0.5 - y0) ** 2) + np.mean((0.0 - y1) ** 2), rtol=1e-6)
 
 
+def test_clipped_local_targets_stay_in_the_return_range_of_their_rewards():
+    # GAMMA 0.9 and rewards in {0, -1}: returns lie in [-10, 0]. Target critics at +30 and -40 put
+    # the unclipped targets outside it on both sides.
+    spec = make_spec(local_target_range=(-1.0 / (1.0 - GAMMA), 0.0))
+    learner = de_init(spec, jax.random.key(0))
+    learner = learner.replace(target_local_critics=constant_output(learner.target_local_critics, [30.0, -40.0]))
+    online = constant_output(learner.local_critics, [0.5, -2.0])
+    loss = local_critic_loss(spec, online, learner, hand_batch())
+    # r_l per agent: (0, -1) and (-1, 0); sample 0 terminates. Agent 0: y = (0, -1 + 0.9*30 = 26 -> 0);
+    # agent 1: y = (-1, 0 + 0.9*-40 = -36 -> -10).
+    y0, y1 = np.array([0.0, 0.0]), np.array([-1.0, -10.0])
+    np.testing.assert_allclose(loss, np.mean((0.5 - y0) ** 2) + np.mean((-2.0 - y1) ** 2), rtol=1e-6)
+    unclipped = local_critic_loss(make_spec(), online, learner, hand_batch())
+    assert not np.isclose(unclipped, loss)
+
+
+def test_clip_local_targets_resolves_to_the_reward_range_and_is_checked():
+    from demaddpg.envs import make
+    from demaddpg.training.config import TrainConfig, resolve
+    from demaddpg.training.schedule import algo_spec, make_plan
+
+    env = make("shopping_mall")
+    for repeat, low in ((1, -20.0), (5, -100.0)):  # gamma 0.95: -k / (1 - gamma)
+        config = resolve(TrainConfig(clip_local_targets=True, action_repeat=repeat, episodes=4000))
+        spec = algo_spec(config, make_plan(config, env.max_steps), 4, env.obs_dim, 2, env.goal_dim)
+        np.testing.assert_allclose(spec.local_target_range, (low, 0.0), rtol=1e-6)
+    assert algo_spec(resolve(TrainConfig(episodes=4000)), make_plan(resolve(TrainConfig(episodes=4000)), 25), 4,
+                     env.obs_dim, 2, env.goal_dim).local_target_range is None
+    with pytest.raises(ValueError, match="--clip-local-targets applies to de_maddpg"):
+        resolve(TrainConfig(algo="maddpg", clip_local_targets=True))
+
+
 def test_baseline_target_uses_entangled_reward_and_twin_minimum():
     spec = make_spec(algo="maddpg", twin=True, target_noise=0.0)
     learner = base_init(spec, jax.random.key(0))

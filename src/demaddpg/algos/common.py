@@ -54,6 +54,8 @@ class AlgoSpec:
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (paper: 1)."""
     critic_balance: str = "none"
     """de_maddpg: how the actor objective puts the two critics on one scale: none (the paper), value-scale, grad-norm."""
+    local_target_range: tuple[float, float] | None = None
+    """de_maddpg: (low, high) that the local critics' TD targets are clipped to; None: not clipped (the paper)."""
     global_critic: str = "mlp"
     """de_maddpg: network of the global critic, mlp (the paper) or entity (`EntityCritic`)."""
     num_visible: int = 0

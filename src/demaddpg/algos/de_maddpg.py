@@ -80,10 +80,13 @@ def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, 
 
 
 def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, batch: Transition) -> jax.Array:
-    """Σ_i MSE of the local critics: y_i = r_l,i + γ (1 − term) Q'_l,i(o'_i, π'_i(o'_i))."""
+    """Σ_i MSE of the local critics: y_i = r_l,i + γ (1 − term) Q'_l,i(o'_i, π'_i(o'_i)), clipped to
+    `spec.local_target_range` when set."""
     next_a = policy_actions(spec, learner.target_actors, batch.next_obs)
     next_q = apply_local(spec, learner.target_local_critics, local_inputs(spec, batch.next_obs, next_a, batch.goal))
     y = td_target(batch.reward_local.T, batch.terminated[None], next_q, spec.gamma)  # [N, B]
+    if spec.local_target_range is not None:  # the returns that rewards in {0, −1} allow (HER's clipping)
+        y = jnp.clip(y, *spec.local_target_range)
     q = apply_local(spec, local_critics, local_inputs(spec, batch.obs, batch.actions, batch.goal))
     return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(y)) ** 2, axis=-1))
 

@@ -51,6 +51,9 @@ OPTIONS: dict[str, dict] = {
     "repeat-3": {"action_repeat": 3},
     "goal-actions": {"action_space": "goal"},
     "goal-actions-n-step-5": {"action_space": "goal", "global_n_step": 5},
+    "clip-local-targets": {"clip_local_targets": True},
+    "n-step-5-clip-local-targets": {"global_n_step": 5, "clip_local_targets": True},
+    "entity-critic": {"global_critic": "entity"},
 }
 """Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
 `body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
@@ -58,7 +61,7 @@ the task, so its rows are the body rule's task, with noop and greedy evaluated u
 options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
 others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time.
 `goal-actions` makes an action a place to stand relative to the VIP, steered to by a fixed controller (`--action-space goal`)."""
-DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step")
+DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step", "clip_local_targets", "global_critic")
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,8 @@ class TrainConfig:
     """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (the paper: 1)."""
     critic_balance: Literal["none", "value-scale", "grad-norm"] = "none"
     """de_maddpg: scale of each critic in the actor objective: none (the paper: Q_g,1 + Q_l,i), value-scale (each divided by its minibatch spread), grad-norm (each divided by its mean action-gradient size)."""
+    clip_local_targets: bool = False
+    """de_maddpg: clip the local critics' TD targets to the returns their rewards allow, [−k/(1−γ), 0] for the built-in local reward ∈ {0, −1} per step summed over k = action_repeat steps (HER's target clipping; the paper: off; built-in scenarios only)."""
     global_critic: Literal["mlp", "entity"] = "mlp"
     """de_maddpg: network of the global critic: mlp (the paper: an MLP on the concatenated observations and actions) or entity (a relational network over guard-bystander pairs around the VIP, `networks.EntityCritic`; built-in scenarios only)."""
     global_n_step: int = 1
@@ -240,6 +242,8 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown global_critic {config.global_critic!r}; valid: {', '.join(GLOBAL_CRITICS)}")
     if config.global_critic != "mlp" and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--global-critic applies to de_maddpg's global critic on the built-in scenarios only")
+    if config.clip_local_targets and (config.algo != "de_maddpg" or config.env):
+        raise ValueError("--clip-local-targets applies to de_maddpg's local critics on the built-in scenarios only")
     if config.global_n_step < 1:
         raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):

@@ -140,5 +140,6 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
         global_weight=config.global_weight, critic_balance=config.critic_balance,
         global_critic=config.global_critic,
+        local_target_range=(-config.action_repeat / (1.0 - config.gamma), 0.0) if config.clip_local_targets else None,
         num_visible=(obs_dim - 8 - 2 * (num_agents - 1)) // 4 if config.global_critic == "entity" else 0,
     )
