@@ -18,7 +18,8 @@ from flax import struct
 
 from demaddpg.algos.common import (
     AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
-    joint_with_own_policy, local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
+    joint_with_own_policy, local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step,
+    target_actions, td_target,
 )
 from demaddpg.algos.networks import (
     Params, critic_apply, critic_from_first_preactivation, first_layer, init_stacked, target_critic_init,
@@ -71,9 +72,11 @@ def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, 
     """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
     reward, next_obs, discount = global_bootstrap(batch, spec.gamma)
     next_a = target_actions(spec, learner.target_actors, next_obs, key)
-    next_q = apply_twins(spec.global_critic_model, learner.target_global_critic, central_inputs(spec, next_obs, next_a, batch.goal))
+    next_q = apply_twins(spec.global_critic_model, learner.target_global_critic,
+                         central_inputs(spec, next_obs, next_a, batch.goal))
     y = reward + discount * next_q.min(axis=0)  # [B]
-    q = apply_twins(spec.global_critic_model, global_critic, central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
+    q = apply_twins(spec.global_critic_model, global_critic,
+                    central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
     delta = q - jax.lax.stop_gradient(y)
     loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))
     return loss, jnp.abs(delta).mean(axis=0)

@@ -1,4 +1,5 @@
-"""The one network module: MLP actors and critics, initialised stacked on leading axes.
+"""The one network module: MLP actors and critics, the relational global critic
+(`EntityCritic`, `--global-critic entity`), initialised stacked on leading axes.
 
 Per-agent (and twin) networks are a single parameter pytree with leading axes `[N]` or `[N, K]`;
 they are applied with `jax.vmap`, never looped in Python. Initialisation follows SPEC §2:
