@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from demaddpg.envs.physics import safe_norm
+from demaddpg.envs.scenarios import observation_size
 
 Params = Any
 
@@ -81,9 +82,9 @@ class EntityCritic(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         n, o, a, m = self.num_agents, self.obs_dim, self.action_dim, self.num_visible
-        if o != 8 + 4 * m + 2 * (n - 1):
+        if o != observation_size(n, m):
             raise ValueError(f"EntityCritic needs the built-in observation layout: obs_dim 8 + 4*{m} + 2*({n}-1) = "
-                             f"{8 + 4 * m + 2 * (n - 1)}, got {o}")
+                             f"{observation_size(n, m)}, got {o}")
         lead = x.shape[:-1]
         e = observation_entities(x[..., :n * o].reshape(lead + (n, o)), m)
         actions = x[..., n * o:n * (o + a)].reshape(lead + (n, a))

@@ -33,6 +33,12 @@ BUILDINGS: tuple[Point, ...] = tuple((x, -1.0 + 0.25 * i) for x in (-0.9, 0.9) f
 ROPES: tuple[Point, ...] = tuple((round(-0.9 + 0.2 * i, 6), y) for y in (0.6, -0.6) for i in range(10))
 
 
+def observation_size(num_guards: int, num_visible: int) -> int:
+    """O of `envs.core.observe`: own velocity and position, the VIP's relative position and velocity
+    (8), the M visible bystanders' relative positions and velocities, the other guards' relative positions."""
+    return 8 + 4 * num_visible + 2 * (num_guards - 1)
+
+
 @dataclass(frozen=True)
 class ScenarioParams:
     """Every number of one scenario. Any field can be overridden: `make(name, field=value)`."""
@@ -124,7 +130,7 @@ class ScenarioParams:
 
     @property
     def obs_dim(self) -> int:
-        return 8 + 4 * self.num_visible + 2 * (self.num_guards - 1)
+        return observation_size(self.num_guards, self.num_visible)
 
     @property
     def landmark_count(self) -> int:

@@ -92,12 +92,17 @@ def probe_states(env, key: jax.Array, episodes: int):
     return run(jax.random.split(key, episodes))
 
 
+def joint_observations(env, states) -> np.ndarray:
+    """`[S, N*O]`: the concatenated observations of all guards in every state of `states`."""
+    obs = jax.jit(jax.vmap(lambda s: observe(env.scenarios[0], s)))(states)
+    return np.asarray(obs.reshape(obs.shape[0], -1))
+
+
 def probe_data(env, key: jax.Array, episodes: int) -> tuple[np.ndarray, np.ndarray]:
     """`(x: [S, N*O], blocked: [S])`: the joint observation and the blocked amount T0 − T of every
     state of `probe_states`."""
     states, blocked = probe_states(env, key, episodes)
-    obs = jax.jit(jax.vmap(lambda s: observe(env.scenarios[0], s)))(states)
-    return np.asarray(obs.reshape(obs.shape[0], -1)), np.asarray(blocked)
+    return joint_observations(env, states), np.asarray(blocked)
 
 
 def blocked_amount(p, vip: jax.Array, guards: jax.Array, bystanders: jax.Array) -> jax.Array:
@@ -196,7 +201,8 @@ def run_probe(p: Probe) -> dict:
     env = make(p.scenario, action_space="goal", occlusion=p.occlusion, layout=p.layout)
     k_train, k_test, k_fit = jax.random.split(jax.random.key(p.seed), 3)
     x, y = probe_data(env, k_train, p.train_episodes)
-    x_test, y_test = probe_data(env, k_test, p.test_episodes)
+    test_states, test_blocked = probe_states(env, k_test, p.test_episodes)
+    x_test, y_test = joint_observations(env, test_states), np.asarray(test_blocked)
     if any(s <= 0 for s in p.ceiling_sigmas):
         raise ValueError(f"ceiling_sigmas must be > 0, got {p.ceiling_sigmas}")
     if p.standardise and set(p.networks) - {"mlp"}:
@@ -212,13 +218,13 @@ def run_probe(p: Probe) -> dict:
         "networks": {},
     }
     if p.ceiling_sigmas:
-        test_states, test_blocked = probe_states(env, k_test, p.test_episodes)
         result["ceiling"] = resolution_ceiling(env.params, test_states, test_blocked, tuple(p.ceiling_sigmas),
                                                jax.random.fold_in(k_fit, 1))
     for network, (hidden, label) in itertools.product(p.networks, zip(widths, p.hidden)):
         model = probe_model(network, hidden, env.params)
         predict = fit(hidden, x, y, p.steps, p.batch_size, p.lr, k_fit, model)
-        result["networks"][label if network == "mlp" else f"{network} {label}"] = {"test": score(predict(x_test), y_test), "train": score(predict(x[:len(y_test)]), y[:len(y_test)])}
+        result["networks"][label if network == "mlp" else f"{network} {label}"] = {
+            "test": score(predict(x_test), y_test), "train": score(predict(x[:len(y_test)]), y[:len(y_test)])}
     if p.out:
         os.makedirs(p.out, exist_ok=True)
         rundir.atomic_write(os.path.join(p.out, "probe.json"), json.dumps(result, indent=2))
@@ -242,4 +248,5 @@ def format_probe(result: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["NETWORKS", "Probe", "fit", "format_probe", "parse_hidden", "blocked_amount", "probe_data", "probe_model", "probe_states", "resolution_ceiling", "run_probe", "smoothed_blocked", "score"]
+__all__ = ["NETWORKS", "Probe", "blocked_amount", "fit", "format_probe", "joint_observations", "parse_hidden",
+           "probe_data", "probe_model", "probe_states", "resolution_ceiling", "run_probe", "score", "smoothed_blocked"]

@@ -4,8 +4,8 @@ scripted policies on the same episode keys as the yardstick.
 Per seed: means over `episodes` of the global return, the local return and the per-step residual
 threat T (on the built-in scenarios also the unprotected threat T0: with nothing blocked; T0 − T is
 what the guards block by line of sight, while a lower T0 means that the bystanders stand farther
-from the VIP, e.g. kept off by the guards' bodies); across seeds: mean ± 95% Student-t half-width. With `baselines`, noop, random and greedy
-play the very episodes the learned policy played (same keys, so the same scenes and bystander
+from the VIP, e.g. stopped or kept off by the guards); across seeds: mean ± 95% Student-t
+half-width. With `baselines`, noop, random and greedy play the very episodes the learned policy played (same keys, so the same scenes and bystander
 draws), and `paired` holds learned − baseline with its 95% CI: over seeds when the run has
 several (the per-seed mean differences), else over episodes. A run with `action_repeat` k > 1
 or `action_space` goal plays its episodes in its own env while the scripted policies act with

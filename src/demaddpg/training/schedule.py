@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 
 from demaddpg.algos.common import AlgoSpec
+from demaddpg.envs.scenarios import observation_size
 from demaddpg.training.config import TrainConfig
 
 
@@ -141,5 +142,6 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         global_weight=config.global_weight, critic_balance=config.critic_balance,
         global_critic=config.global_critic,
         local_target_range=(-config.action_repeat / (1.0 - config.gamma), 0.0) if config.clip_local_targets else None,
-        num_visible=(obs_dim - 8 - 2 * (num_agents - 1)) // 4 if config.global_critic == "entity" else 0,
+        # The entity critic is for the built-in layout only (resolve refuses own envs), whose size fixes M.
+        num_visible=(obs_dim - observation_size(num_agents, 0)) // 4 if config.global_critic == "entity" else 0,
     )
