@@ -133,6 +133,19 @@ def test_seeds_of_several_run_directories_are_pooled_into_one_cell(runs, tmp_pat
         t_interval([-4.4, -4.5])[1])
 
 
+def test_a_pool_of_links_to_run_directories_reports_like_the_runs_themselves(runs, tmp_path):
+    pool = tmp_path / "pool"
+    pool.mkdir()
+    for name in ("de_a", "de_b"):
+        (pool / name).symlink_to(os.path.join(runs, "mall", name))
+    (pool / "de_a_again").symlink_to(os.path.join(runs, "mall", "de_a"))  # one run linked twice counts once
+    (pool / "loop").symlink_to(pool)  # a cycle neither hangs nor duplicates
+    result = write_report(ReportConfig(runs=str(pool), out=str(tmp_path / "pool_out"), bootstrap_reps=REPS,
+                                       bootstrap_seed=BOOT_SEED, rliable=False))
+    c = cell(result, "I", "de_maddpg+td3+per", "shopping_mall")
+    assert sorted(c["values"]) == [-5.0, -4.6, -4.0] and c["n"] == 3
+
+
 def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
     result = report_of(runs, tmp_path)
     with open(os.path.join(result["out"], "report.md")) as f:

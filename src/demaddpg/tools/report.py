@@ -106,12 +106,21 @@ class Run:
 
 
 def find_run_dirs(root: str) -> list[str]:
-    """Every directory under `root` (itself included) holding config.json and metrics.csv, sorted."""
+    """Every directory under `root` (itself included) holding config.json and metrics.csv, sorted.
+
+    Symbolic links to directories are followed, so a pool of links to runs kept elsewhere reports
+    like a pool of copies; a directory reached twice (a link cycle, or two links to one run) counts once.
+    """
     if not os.path.isdir(root):
         raise ValueError(f"{root!r} is not a directory: give the folder holding the run directories "
                          "(e.g. runs/, or a sweep's output)")
-    found = []
-    for path, dirnames, filenames in os.walk(root):
+    found, seen = [], set()
+    for path, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(path)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
         dirnames.sort()
         if rundir.CONFIG in filenames and "metrics.csv" in filenames:
             found.append(path)
