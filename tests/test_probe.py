@@ -13,7 +13,7 @@ import pytest
 from demaddpg.envs import make, observe, threat
 from demaddpg.envs.heuristics import random_policy
 from demaddpg.envs.rollout import episode
-from demaddpg.tools.probe import Probe, fit, parse_hidden, probe_data, run_probe, score
+from demaddpg.tools.probe import Probe, fit, format_probe, parse_hidden, probe_data, run_probe, score
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
@@ -68,6 +68,9 @@ def test_the_probe_end_to_end_writes_its_result(tmp_path):
     assert saved == json.loads(json.dumps(result))
     assert saved["train_states"] == 500 and saved["test_states"] == 250
     assert set(saved["networks"]) == {"8x8"} and "r2" in saved["networks"]["8x8"]["test"]
+    assert "20 Adam steps of 64" in format_probe(result).splitlines()[0]
+    ceilings_only = dict(result, networks={})  # `--networks` empty: nothing was fitted, so no fit settings
+    assert "Adam" not in format_probe(ceilings_only)
 
 
 def test_standardised_inputs_have_zero_mean_and_unit_spread_on_the_training_set(monkeypatch):

@@ -232,9 +232,10 @@ def run_probe(p: Probe) -> dict:
 
 
 def format_probe(result: dict) -> str:
+    fits = f"; {result['steps']} Adam steps of {result['batch_size']}" if result["networks"] else ""
     lines = [f"{result['scene']}: {result['train_states']} training / {result['test_states']} test states, "
-             f"something blocked in {100 * result['blocked_share']:.1f}% (mean T0 − T {result['mean_blocked']:.4f}); "
-             f"{result['steps']} Adam steps of {result['batch_size']}",
+             f"something blocked in {100 * result['blocked_share']:.1f}% (mean T0 − T {result['mean_blocked']:.4f})"
+             + fits,
              f"  {'network':>30s} {'test R²':>9s} {'Pearson':>8s} {'train R²':>9s} {'pred | blocked':>15s} "
              f"{'true | blocked':>15s} {'pred | not':>11s}"]
     for label, s in result["networks"].items():
