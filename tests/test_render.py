@@ -28,6 +28,19 @@ def test_frame_shows_the_entities_in_their_colours():
     renderer.close()
 
 
+@pytest.mark.parametrize("size", [120, 400])
+def test_the_title_fits_inside_the_frame(size):
+    env = make("random_landmarks", layout="reference")
+    renderer = Renderer(env.params, size=size)
+    frame = renderer.draw(env.reset(jax.random.key(0))[1])
+    box = renderer.title.get_window_extent(renderer=renderer.canvas.get_renderer())
+    assert 0 <= box.x0 and box.x1 <= size, (box.x0, box.x1)
+    title_rows = frame[: int(0.07 * size)]
+    # the text is drawn: dark pixels in the title band, none in its outermost columns
+    assert (title_rows.min(axis=-1) < 128).any() and (title_rows[:, [0, -1]] > 200).all()
+    renderer.close()
+
+
 def test_gif_has_the_expected_frames_and_size(tmp_path):
     out = tmp_path / "greedy.gif"
     render(scenario="street", policy="greedy", episodes=2, out=out, size=160)

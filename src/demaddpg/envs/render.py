@@ -42,6 +42,9 @@ COLOURS = {
 _episode = jax.jit(episode, static_argnums=(0, 1))
 MARGIN = 0.05
 """Air between the outermost body and the frame's edge."""
+TITLE_FONTSIZE = 9.0
+TITLE_WIDTH = 0.96
+"""The title's largest font size (points), and the share of the frame's width it may fill."""
 
 
 def scene_extent(p: ScenarioParams) -> float:
@@ -100,7 +103,7 @@ class Renderer:
                        for _ in range(p.num_guards)]
         self.bystanders = [ax.add_patch(Circle((0, 0), p.bystander_size, color=COLOURS["bystander"], zorder=3))
                            for _ in range(p.num_bystanders)]
-        self.title = self.figure.text(0.5, 0.965, "", ha="center", va="center", fontsize=9)
+        self.title = self.figure.text(0.5, 0.965, "", ha="center", va="center", fontsize=TITLE_FONTSIZE)
         self._threat = jax.jit(self._threat_of)
 
     def _threat_of(self, state: EnvState):
@@ -133,8 +136,16 @@ class Renderer:
         self.sight_lines.set_linestyle([":" if blocked[k] else "-" for k in threatening])
         self.title.set_text(f"{self.params.name}  step {int(s.t)}/{self.params.max_steps}  "
                             f"threat {float(residual):.3f} (unprotected {float(unprotected):.3f})")
+        self._fit_title()
         self.canvas.draw()
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+    def _fit_title(self):
+        """Shrink the title's font until the line fits the frame's width (small frames, long names)."""
+        self.title.set_fontsize(TITLE_FONTSIZE)
+        width = self.title.get_window_extent(renderer=self.canvas.get_renderer()).width
+        if width > TITLE_WIDTH * self.size:
+            self.title.set_fontsize(TITLE_FONTSIZE * TITLE_WIDTH * self.size / width)
 
     def close(self):
         self.figure.clear()
