@@ -146,6 +146,46 @@ def test_a_pool_of_links_to_run_directories_reports_like_the_runs_themselves(run
     assert sorted(c["values"]) == [-5.0, -4.6, -4.0] and c["n"] == 3
 
 
+def write_baselines(path: str, scenario: str, episodes: int, policies: dict) -> None:
+    """An evaluate --baselines file: policy -> ([S] global, [S] local) on the same episodes."""
+    result = {"policies": {name: {"global_return": stats_of(g), "local_return": stats_of(l)}
+                           for name, (g, l) in policies.items()}}
+    with open(os.path.join(path, f"eval__{scenario}__{episodes}__baselines.json"), "w") as f:
+        json.dump(result, f)
+
+
+def test_the_scripted_baselines_are_compared_per_seed_on_the_same_episodes(tmp_path):
+    root = tmp_path / "runs"
+    a = make_run(root, "de_a", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    b = make_run(root, "de_b", dataclasses.replace(MALL, seed=1, seeds=1), [-4.6], [-0.4])
+    make_run(root, "de_c", dataclasses.replace(MALL, seed=2, seeds=1), [-9.0], [-9.0])  # never evaluated so
+    write_baselines(a, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]),
+                                               "noop": ([-5.2, -5.2], [-4.0, -4.0]),
+                                               "greedy": ([-4.3, -4.3], [-6.0, -6.0])})
+    write_baselines(a, "shopping_mall", 10, {"learned": ([9.0, 9.0], [9.0, 9.0]), "noop": ([0.0, 0.0], [0.0, 0.0]),
+                                             "greedy": ([0.0, 0.0], [0.0, 0.0])})  # fewer episodes: not read
+    write_baselines(b, "shopping_mall", 1000, {"learned": ([-4.6], [-0.4]), "noop": ([-5.0], [-4.5]),
+                                               "greedy": ([-4.2], [-5.5])})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    (row,) = result["baselines"]
+    assert row["experiment"] == "de_maddpg+td3+per" and row["task"] == "shopping_mall" and row["runs_without"] == 1
+    glob_ = row["metrics"]["global_return"]
+    assert glob_["learned"]["per_seed"] == [-4.0, -5.0, -4.6]
+    gain = np.array([-4.0 + 5.2, -5.0 + 5.2, -4.6 + 5.0])
+    mean, half = t_interval(gain)
+    assert glob_["learned - noop"]["per_seed"] == pytest.approx(gain.tolist())
+    assert glob_["learned - noop"]["mean"] == pytest.approx(mean) and glob_["learned - noop"]["ci95"] == pytest.approx(half)
+    assert glob_["learned - greedy"]["per_seed"] == pytest.approx([0.3, -0.7, -0.4])
+    local = row["metrics"]["local_return"]["learned - noop"]["per_seed"]
+    assert local == pytest.approx([3.7, 3.5, 4.1])
+    markdown = open(tmp_path / "out" / "report.md").read()
+    section = markdown.split("## Against the scripted baselines")[1].split("\n## ")[0]
+    # mean 0.667, half-width 1.24: the interval of learned − noop straddles 0
+    assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
+    assert "(above)" in section.split("**local return**")[1]  # +3.77 ± 0.76 on the local return
+    assert "1 run directories have no baselines file" in section
+
+
 def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
     result = report_of(runs, tmp_path)
     with open(os.path.join(result["out"], "report.md")) as f:

@@ -17,6 +17,9 @@ plus, in brackets, any other option that tells apart groups that would otherwise
 columns are tasks: the scenario, plus in brackets any environment option that is set (num_guards,
 occlusion, env_overrides, ...). The paper's value is shown only where row and column are plain.
 
+Where runs were evaluated with `--baselines`, report.md adds the paired comparison with noop and
+greedy on the same episodes (learned − baseline per seed, its 95% CI and where that lies against 0).
+
 Outputs in OUT: report.md (everything, images linked), report.json (every number), tables.tex
 (`--format tex`), curves__<task>.png/.svg and stability__<task>.png/.svg.
 """
@@ -51,7 +54,7 @@ VARIANT_FIELDS = ("algo", "td3", "per", "uvfa")
 """Config fields named by the row label (`TrainConfig.algo_label`)."""
 ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides")
 """Environment overrides: they change the task, so they name the column."""
-EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(__baselines)?\.json")
+EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(?P<baselines>__baselines)?\.json")
 DEFAULT_IMPROVEMENT = "de_maddpg+td3+per:maddpg,de_maddpg+uvfa+td3+per:maddpg+uvfa"
 
 
@@ -99,6 +102,9 @@ class Run:
     """final_eval.json; None while the run is unfinished."""
     per_scenario: dict[str, dict] = field(default_factory=dict)
     """scenario -> `policies.learned` of its eval__<scenario>__<episodes>*.json with the most episodes."""
+    baselines: dict[str, dict] = field(default_factory=dict)
+    """scenario -> `policies` (learned, noop, greedy, ...) of its eval__<scenario>__<episodes>__baselines.json
+    with the most episodes: every policy played the same evaluation episodes."""
 
     @property
     def multi(self) -> bool:
@@ -128,18 +134,24 @@ def find_run_dirs(root: str) -> list[str]:
     return found
 
 
-def per_scenario_evals(path: str) -> dict[str, dict]:
-    """scenario -> learned-policy stats of the evaluation file with the most episodes."""
+def scenario_evals(path: str, baselines_only: bool = False) -> dict[str, dict]:
+    """scenario -> `policies` of the evaluation file with the most episodes (`baselines_only`: among
+    the `__baselines` files, whose learned and scripted policies played the same episodes)."""
     best: dict[str, tuple[int, dict]] = {}
     for file in sorted(glob.glob(os.path.join(path, "eval__*.json"))):
         match = EVAL_FILE.fullmatch(os.path.basename(file))
-        if not match:
+        if not match or (baselines_only and not match["baselines"]):
             continue
         episodes = int(match["episodes"])
         if match["scenario"] not in best or episodes > best[match["scenario"]][0]:
             with open(file) as f:
-                best[match["scenario"]] = (episodes, json.load(f)["policies"]["learned"])
-    return {scenario: stats for scenario, (_, stats) in best.items()}
+                best[match["scenario"]] = (episodes, json.load(f)["policies"])
+    return {scenario: policies for scenario, (_, policies) in best.items()}
+
+
+def learned_evals(path: str) -> dict[str, dict]:
+    """scenario -> the learned policy's stats in the evaluation file with the most episodes."""
+    return {scenario: policies["learned"] for scenario, policies in scenario_evals(path).items()}
 
 
 def load_run(path: str) -> Run:
@@ -148,7 +160,7 @@ def load_run(path: str) -> Run:
     if rundir.is_finished(path):
         with open(os.path.join(path, rundir.FINAL_EVAL)) as f:
             final = json.load(f)
-    return Run(path, rundir.read_config(path), final, per_scenario_evals(path))
+    return Run(path, rundir.read_config(path), final, learned_evals(path), scenario_evals(path, baselines_only=True))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -762,7 +774,7 @@ def evaluate_missing(runs: list[Run]) -> None:
                 if scenario not in run.per_scenario:
                     print(f"evaluating {run.path} on {scenario} ({run.config.final_eval_episodes} episodes)", flush=True)
                     evaluate_run(run.path, episodes=run.config.final_eval_episodes, scenario=scenario)
-            run.per_scenario = per_scenario_evals(run.path)
+            run.per_scenario = learned_evals(run.path)
 
 
 def collect(config: ReportConfig) -> tuple[list[Group], list[str]]:
@@ -814,9 +826,82 @@ def write_figures(groups: list[Group], out: str, config: ReportConfig) -> dict[s
     return figures
 
 
+# ---------------------------------------------------------------------------------------------
+# Against the scripted baselines
+
+BASELINES = ("noop", "greedy")
+"""Scripted policies a learned one is judged against, when the evaluation files hold them."""
+
+
+def baseline_rows(groups: list[Group]) -> list[dict]:
+    """Per experiment and evaluated scenario: the learned policy and each scripted baseline on the
+    same evaluation episodes (`demaddpg evaluate RUN --baselines`), and the paired per-seed
+    differences learned − baseline (mean and 95% t half-width over seeds). Runs without a baselines
+    file are left out of their row (`runs_without` counts them)."""
+    rows = []
+    for g in groups:
+        scenarios = g.config.scenario_list if g.multi else (g.config.scenario_label,)
+        for scenario in scenarios:
+            files = [run.baselines[scenario] for run in g.runs if scenario in run.baselines]
+            if not files:
+                continue
+            names = [b for b in BASELINES if all(b in f for f in files)]
+            row = {"experiment": g.label, "task": task_label(g.config, scenario) if g.multi else g.task,
+                   "runs_without": len(g.runs) - len(files), "metrics": {}}
+            for metric in METRICS:
+                learned = _floats([v for f in files for v in f["learned"][metric]["per_seed"]])
+                entry = {"learned": rundir.summary_stats(learned)}
+                for b in names:
+                    baseline = _floats([v for f in files for v in f[b][metric]["per_seed"]])
+                    entry[b] = rundir.summary_stats(baseline)
+                    entry[f"learned - {b}"] = rundir.summary_stats(learned - baseline)
+                row["metrics"][metric] = entry
+            rows.append(row)
+    return rows
+
+
+def verdict(difference: dict) -> str:
+    """Where a paired difference's 95% CI lies: above 0, below 0, or across it."""
+    mean, half = difference["mean"], difference["ci95"]
+    if mean is None or half is None:
+        return "n/a (one seed)"
+    return "above" if mean - half > 0 else "below" if mean + half < 0 else "overlaps 0"
+
+
+def baselines_markdown(rows: list[dict]) -> list[str]:
+    lines = ["## Against the scripted baselines (same evaluation episodes)", "",
+             "From each run's `eval__<scenario>__<episodes>__baselines.json` (`demaddpg evaluate RUN --baselines`): "
+             "the learned guards, noop and greedy played the very same episodes, so learned − baseline is paired "
+             "per seed; ± is the 95% t half-width over seeds, and *CI vs 0* says where that interval of the "
+             "paired difference lies.", ""]
+    if not rows:
+        return lines + ["No run directory has a baselines evaluation file.", ""]
+    for metric in METRICS:
+        header = ["experiment", "task", "seeds", "learned"] + list(BASELINES) + [f"learned − {b}" for b in BASELINES]
+        body = []
+        for row in rows:
+            entry = row["metrics"][metric]
+            cells = [row["experiment"], row["task"], str(len(entry["learned"]["per_seed"])), _stat_text(entry["learned"])]
+            cells += [_stat_text(entry[b]) if b in entry else "" for b in BASELINES]
+            cells += [f"{_stat_text(entry[f'learned - {b}'])} ({verdict(entry[f'learned - {b}'])})"
+                      if b in entry else "" for b in BASELINES]
+            body.append(cells)
+        lines += [f"**{metric.replace('_', ' ')}** (CI vs 0 in brackets)", ""] + md_table(header, body) + [""]
+    lines += [f"Note: {row['experiment']} on {row['task']}: {row['runs_without']} run directories have no baselines "
+              "file and are left out of this section." for row in rows if row["runs_without"]]
+    return lines + [""]
+
+
+def _stat_text(stats: dict) -> str:
+    if stats["mean"] is None:
+        return "n/a"
+    return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
+
+
 def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
-                    section: dict | None, notes: list[str]) -> str:
-    """report.md: the tables, the figures (linked), rliable's section, the runs read and the notes."""
+                    baselines: list[dict], section: dict | None, notes: list[str]) -> str:
+    """report.md: the tables, the figures (linked), the paired comparison with the scripted baselines,
+    rliable's section, the runs read and the notes."""
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
@@ -830,6 +915,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
               f"Seed #{config.stability_seed} of each algorithm's global-return curve (the paper's stability figure "
               "shows Shopping Mall).", ""]
     lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["stability"]] + [""]
+    lines += baselines_markdown(baselines)
     if section is not None:
         lines += rliable_markdown(section, tables, config.rows)
     lines += ["## Runs", ""] + md_table(
@@ -865,12 +951,14 @@ def write_report(config: ReportConfig) -> dict:
     if config.rliable:
         section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
                    "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
-    rundir.atomic_write(os.path.join(out, "report.md"), report_markdown(config, groups, tables, figures, section, notes))
+    baselines = baseline_rows(groups)
+    rundir.atomic_write(os.path.join(out, "report.md"),
+                        report_markdown(config, groups, tables, figures, baselines, section, notes))
     if "tex" in formats:
         rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
     result = {"runs": config.runs, "out": out, "tables": [_table_json(t) for t in tables],
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
-              "rliable": section, "notes": notes,
+              "baselines": baselines, "rliable": section, "notes": notes,
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
     rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))
     return result
