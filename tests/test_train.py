@@ -48,6 +48,17 @@ def test_cli_rejects_unknown_scenario_before_compiling(capsys):
     assert "valid scenarios: random_landmarks" in str(error.value)
 
 
+def test_the_protect_preset_is_de_maddpg_with_n_step_and_clipped_local_targets():
+    from demaddpg.tools.cli import _preset_from_args
+
+    preset = _preset_from_args(["--preset", "protect"])
+    assert (preset.algo_label, preset.global_n_step, preset.clip_local_targets) == ("de_maddpg+td3+per", 5, True)
+    assert dataclasses.replace(preset, preset="default", algo="de_maddpg", td3=True, per=True, global_n_step=1,
+                               clip_local_targets=False) == TrainConfig(algo="de_maddpg", td3=True, per=True)
+    with pytest.raises(SystemExit, match="clip-local-targets"):  # its options belong to de_maddpg's critics
+        main(["train", "--preset", "protect", "--algo", "maddpg"])
+
+
 def test_any_budget_is_cut_into_whole_training_phases():
     # E = 8, 25-step phases: a phase every 8 episodes. 1000 episodes = 125 phases; chunks of 400 episodes.
     plan = make_plan(resolve(TrainConfig(episodes=1000)), 25)

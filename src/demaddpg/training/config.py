@@ -191,8 +191,13 @@ PRESETS: dict[str, TrainConfig] = {
         preset="smoke", episodes=64, num_envs=4, batch_size=64, hidden=(32, 32), eval_every=32,
         eval_episodes=8, final_eval_episodes=16, learning_starts=256,
     ),
+    "protect": TrainConfig(preset="protect", algo="de_maddpg", td3=True, per=True, global_n_step=5,
+                           clip_local_targets=True),
 }
-"""Named presets: `paper` is SPEC §2's protocol (8 seeds); `smoke` a seconds-long check."""
+"""Named presets: `paper` is SPEC §2's protocol (8 seeds); `smoke` a seconds-long check; `protect`
+DE-MADDPG (TD3+PER) with n-step (n = 5) global targets and clipped local targets, the one
+configuration measured to beat noop with a 95% CI clear of it (reference scene, the paper's
+20 000 episodes, 8 seeds: `results/clip_local_targets/`). The defaults stay the paper's reading."""
 
 
 def make_env(config: TrainConfig, scenario: str | None = None):
