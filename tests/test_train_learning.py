@@ -1,5 +1,6 @@
-"""Learning checks (slow): DE-MADDPG beats random on the dense local reward, and beats doing
-nothing on the global reward of a scene easy enough to learn in about a minute."""
+"""Learning checks (slow): DE-MADDPG beats random on the dense local reward, and the `protect`
+preset beats doing nothing on the global reward of a scene easy enough to learn in minutes, by
+several standard errors of the paired difference."""
 
 from __future__ import annotations
 
@@ -10,7 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from demaddpg.envs.heuristics import policy_fn
+from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import TrainConfig, make_env, make_trainer, train
+from demaddpg.training.collectors import learned_policy
+from demaddpg.training.config import PRESETS
 
 pytestmark = pytest.mark.slow
 
@@ -57,18 +62,27 @@ def test_local_return_beats_random_on_shopping_mall():
     assert learned_local > random_local + 0.3 * abs(random_local), (learned_local, random_local)
 
 
-def test_global_return_beats_noop_on_easy_scene_in_most_seeds():
-    # PER and wider exploration noise: the global reward only changes in a thin blocking region.
-    # Measured (this config, key 0): blocking is found early, forgotten by episode ~400 as the guards
-    # settle into their slots, and found again by 1 600 episodes in 2 of 3 seeds (gains over noop
-    # of 0.00, 0.69 and 0.52): learned protection is real but fragile, so this checks most seeds.
-    config = dataclasses.replace(BASE, scenario="shopping_mall", per=True, exploration_noise=0.3, episodes=1600,
-                                 eval_every=320, env_overrides=EASY_SCENE, seeds=3)
-    result = train(make_trainer(config), jax.random.key(0))
+def test_protect_preset_beats_noop_on_easy_scene_by_several_standard_errors():
+    # The preset as users get it (TD3+PER, 5-step global targets, clipped local targets), only the
+    # budget shrunk to the scene; judged on 256 evaluation episodes that noop plays on the same keys.
+    small = dict(seeds=3, num_envs=8, batch_size=256, learning_starts=1000, eval_episodes=64,
+                 final_eval_episodes=256, progress=False)
+    config = dataclasses.replace(PRESETS["protect"], **small, scenario="shopping_mall", episodes=1600,
+                                 eval_every=320, env_overrides=EASY_SCENE)
+    trainer = make_trainer(config)
+    result = train(trainer, jax.random.key(0))
     env = make_env(config)
-    noop_global, _ = rollout_returns(env, lambda k, obs: jnp.zeros((env.num_agents, 2)), jax.random.key(1))
+    key = jax.random.key(1)
+    learned = jax.jit(jax.vmap(lambda a: episode_stats(env, learned_policy(trainer.spec, a), key, 256)))(
+        result.state.learner.actors)
+    noop = jax.jit(lambda: episode_stats(env, policy_fn("noop"), key, 256))()
+    noop_global = float(noop.global_return.mean())
     assert noop_global < -0.5, noop_global  # the scene really threatens the VIP when nobody moves
-    gain = np.asarray(result.final_eval["global_return"], np.float64) - noop_global
-    assert np.sum(gain > 0.5 * abs(noop_global)) >= 2, (gain, noop_global)
-    assert gain.mean() > 0.25 * abs(noop_global), (gain, noop_global)
-    np.testing.assert_array_equal(result.final_eval["local_return"], 0.0)  # and the guards never leave the band
+    gain = np.asarray(learned.global_return, np.float64).mean(axis=1) - noop_global  # [S], same episodes
+    standard_error = gain.std(ddof=1) / np.sqrt(gain.size)
+    # Measured (this config, key 0): gains 0.678, 0.689, 0.682 of noop's −0.783 (greedy −0.032); the
+    # paper's one-step, unclipped TD3+PER on the same budget and keys: see results/findings.md §10.
+    assert np.all(gain > 0.5 * abs(noop_global)), (gain, noop_global)
+    assert gain.mean() > 3.0 * standard_error, (gain, standard_error)
+    # ... while the guards keep the band: a guard out of it loses 1 per step, here at most half a step per episode.
+    assert np.asarray(learned.local_return).mean() > -0.5, learned.local_return.mean(axis=1)
