@@ -197,8 +197,8 @@ PRESETS: dict[str, TrainConfig] = {
 """Named presets: `paper` is SPEC §2's protocol (8 seeds); `smoke` a seconds-long check; `protect`
 DE-MADDPG (TD3+PER) with n-step (n = 5) global targets and clipped local targets, the one
 configuration measured to beat noop with a 95% CI clear of it (reference scene, the paper's
-20 000 episodes, 8 seeds: `results/clip_local_targets/`); on Shopping Mall its gain is small and on
-random layouts it loses to noop (`results/protect/`), so the defaults stay the paper's reading."""
+20 000 episodes, 8 seeds: `results/clip_local_targets/`); on Shopping Mall it ends at noop and on
+random layouts below it (`results/protect/`), so the defaults stay the paper's reading."""
 
 
 def make_env(config: TrainConfig, scenario: str | None = None):
