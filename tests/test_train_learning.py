@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -19,8 +18,10 @@ from demaddpg.training.config import PRESETS
 
 pytestmark = pytest.mark.slow
 
-BASE = TrainConfig(algo="de_maddpg", td3=True, seeds=1, num_envs=8, batch_size=256, learning_starts=1000,
-                   eval_episodes=64, final_eval_episodes=256, progress=False)
+BUDGET = dict(num_envs=8, batch_size=256, learning_starts=1000, eval_episodes=64, final_eval_episodes=256,
+              progress=False)
+"""A budget sized to the small checks below (every test here starts from it)."""
+BASE = TrainConfig(algo="de_maddpg", td3=True, seeds=1, **BUDGET)
 
 EASY_SCENE = {
     # One bystander standing still 0.3 from a VIP held still, at 65°, 25° from guard 0's start
@@ -65,9 +66,7 @@ def test_local_return_beats_random_on_shopping_mall():
 def test_protect_preset_beats_noop_on_easy_scene_by_several_standard_errors():
     # The preset as users get it (TD3+PER, 5-step global targets, clipped local targets), only the
     # budget shrunk to the scene; judged on 256 evaluation episodes that noop plays on the same keys.
-    small = dict(seeds=3, num_envs=8, batch_size=256, learning_starts=1000, eval_episodes=64,
-                 final_eval_episodes=256, progress=False)
-    config = dataclasses.replace(PRESETS["protect"], **small, scenario="shopping_mall", episodes=1600,
+    config = dataclasses.replace(PRESETS["protect"], **BUDGET, seeds=3, scenario="shopping_mall", episodes=1600,
                                  eval_every=320, env_overrides=EASY_SCENE)
     trainer = make_trainer(config)
     result = train(trainer, jax.random.key(0))
