@@ -186,6 +186,31 @@ def test_the_scripted_baselines_are_compared_per_seed_on_the_same_episodes(tmp_p
     assert "1 run directories have no baselines file" in section
 
 
+def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_episodes(tmp_path):
+    root = tmp_path / "runs"
+    de_a = make_run(root, "de_a", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    de_b = make_run(root, "de_b", dataclasses.replace(MALL, seed=2, seeds=1), [-4.6], [-0.4])
+    maddpg = make_run(root, "maddpg", MADDPG, [-4.5, -4.8, -5.5], [-2.0, -1.0, -3.0])
+    other_task = make_run(root, "landmarks", dataclasses.replace(MALL, scenario="random_landmarks"), [-2.0, -2.0], [0.0, 0.0])
+    write_baselines(de_a, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
+    write_baselines(de_b, "shopping_mall", 1000, {"learned": ([-4.6], [-0.4]), "noop": ([-5.0], [-4.0])})
+    # seeds 0-2; seed 2's noop differs from de_b's seed 2, so those were other episodes and are not paired
+    write_baselines(maddpg, "shopping_mall", 1000, {"learned": ([-4.5, -4.8, -5.5], [-2.0, -1.0, -3.0]),
+                                                    "noop": ([-5.2, -5.4, -4.9], [-4.0, -4.0, -4.0])})
+    write_baselines(other_task, "random_landmarks", 1000, {"learned": ([-2.0, -2.0], [0.0, 0.0]), "noop": ([-5.2, -5.4], [0.0, 0.0])})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    (row,) = result["paired"]
+    assert (row["x"], row["y"], row["task"], row["seeds"]) == ("de_maddpg+td3+per", "maddpg", "shopping_mall", [0, 1])
+    glob_, local = row["metrics"]["global_return"], row["metrics"]["local_return"]
+    assert glob_["per_seed"] == pytest.approx([0.5, -0.2])
+    assert local["per_seed"] == pytest.approx([1.7, 0.5])
+    mean, half = t_interval([1.7, 0.5])  # 1.1 ± 7.62: t with 1 degree of freedom is 12.7
+    assert local["mean"] == pytest.approx(mean) and local["ci95"] == pytest.approx(half)
+    section = open(tmp_path / "out" / "report.md").read().split("## Between experiments")[1].split("\n## ")[0]
+    assert "| de_maddpg+td3+per | maddpg | shopping_mall | 0, 1 |" in section
+    assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
+
+
 def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
     result = report_of(runs, tmp_path)
     with open(os.path.join(result["out"], "report.md")) as f:

@@ -18,7 +18,8 @@ columns are tasks: the scenario, plus in brackets any environment option that is
 occlusion, env_overrides, ...). The paper's value is shown only where row and column are plain.
 
 Where runs were evaluated with `--baselines`, report.md adds the paired comparison with noop and
-greedy on the same episodes (learned − baseline per seed, its 95% CI and where that lies against 0).
+greedy on the same episodes (learned − baseline per seed, its 95% CI and where that lies against 0),
+and between any two experiments on one task that played the same episodes (X − Y per seed).
 
 Outputs in OUT: report.md (everything, images linked), report.json (every number), tables.tex
 (`--format tex`), curves__<task>.png/.svg and stability__<task>.png/.svg.
@@ -892,6 +893,52 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def _per_seed(group: Group, scenario: str) -> dict[int, dict[str, float]]:
+    """seed -> {metric: learned value, "noop": noop's global return} from the group's baselines files."""
+    values = {}
+    for run in group.runs:
+        policies = run.baselines.get(scenario)
+        if policies is None or "noop" not in policies:
+            continue
+        for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
+            values[run.config.seed + i] = {"noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
+    return values
+
+
+def paired_rows(groups: list[Group]) -> list[dict]:
+    """Every two experiments on one task, paired per seed where both played the same evaluation
+    episodes: the seed numbers agree and so does noop's return on them (noop's return is a function
+    of the episodes alone, so equal values are the check that the keys were the same). X − Y per
+    seed, mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
+    rows = []
+    for i, x in enumerate(groups):
+        for y in groups[i + 1:]:
+            if x.multi or y.multi or x.task != y.task:
+                continue
+            scenario = x.config.scenario_label
+            xs, ys = _per_seed(x, scenario), _per_seed(y, scenario)
+            seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
+            if not seeds:
+                continue
+            rows.append({"x": x.label, "y": y.label, "task": x.task, "seeds": seeds,
+                         "metrics": {m: rundir.summary_stats(_floats([xs[s][m] - ys[s][m] for s in seeds]))
+                                     for m in METRICS}})
+    return rows
+
+
+def paired_markdown(rows: list[dict]) -> list[str]:
+    lines = ["## Between experiments (same evaluation episodes)", "",
+             "Two experiments on one task, paired per seed where both played the very same evaluation episodes "
+             "(same seed, and noop's return on them equal): X − Y per seed, ± the 95% t half-width over those seeds, "
+             "and where that interval lies against 0.", ""]
+    if not rows:
+        return lines + ["No two experiments share evaluation episodes (`demaddpg evaluate RUN --baselines` on the same seeds).", ""]
+    header = ["X", "Y", "task", "seeds"] + [f"X − Y, {m.replace('_', ' ')}" for m in METRICS]
+    body = [[row["x"], row["y"], row["task"], ", ".join(map(str, row["seeds"]))]
+            + [f"{_stat_text(row['metrics'][m])} ({verdict(row['metrics'][m])})" for m in METRICS] for row in rows]
+    return lines + md_table(header, body) + [""]
+
+
 def _stat_text(stats: dict) -> str:
     if stats["mean"] is None:
         return "n/a"
@@ -899,9 +946,9 @@ def _stat_text(stats: dict) -> str:
 
 
 def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
-                    baselines: list[dict], section: dict | None, notes: list[str]) -> str:
-    """report.md: the tables, the figures (linked), the paired comparison with the scripted baselines,
-    rliable's section, the runs read and the notes."""
+                    baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict]) -> str:
+    """report.md: the tables, the figures (linked), the paired comparisons with the scripted baselines
+    and between experiments, rliable's section, the runs read and the notes."""
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
@@ -916,6 +963,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
               "shows Shopping Mall).", ""]
     lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["stability"]] + [""]
     lines += baselines_markdown(baselines)
+    lines += paired_markdown(paired)
     if section is not None:
         lines += rliable_markdown(section, tables, config.rows)
     lines += ["## Runs", ""] + md_table(
@@ -951,14 +999,14 @@ def write_report(config: ReportConfig) -> dict:
     if config.rliable:
         section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
                    "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
-    baselines = baseline_rows(groups)
+    baselines, paired = baseline_rows(groups), paired_rows(groups)
     rundir.atomic_write(os.path.join(out, "report.md"),
-                        report_markdown(config, groups, tables, figures, baselines, section, notes))
+                        report_markdown(config, groups, tables, figures, baselines, section, notes, paired))
     if "tex" in formats:
         rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
     result = {"runs": config.runs, "out": out, "tables": [_table_json(t) for t in tables],
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
-              "baselines": baselines, "rliable": section, "notes": notes,
+              "baselines": baselines, "paired": paired, "rliable": section, "notes": notes,
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
     rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))
     return result
