@@ -190,24 +190,29 @@ def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_epi
     root = tmp_path / "runs"
     de_a = make_run(root, "de_a", MALL, [-4.0, -5.0], [-0.3, -0.5])
     de_b = make_run(root, "de_b", dataclasses.replace(MALL, seed=2, seeds=1), [-4.6], [-0.4])
-    maddpg = make_run(root, "maddpg", MADDPG, [-4.5, -4.8, -5.5], [-2.0, -1.0, -3.0])
+    maddpg_a = make_run(root, "maddpg_a", dataclasses.replace(MADDPG, seeds=2), [-4.5, -4.8], [-2.0, -1.0])
+    maddpg_b = make_run(root, "maddpg_b", dataclasses.replace(MADDPG, seed=2, seeds=1), [-5.5], [-3.0])
+    maddpg_c = make_run(root, "maddpg_c", dataclasses.replace(MADDPG, seed=1, seeds=1), [-5.1], [-3.0])
     other_task = make_run(root, "landmarks", dataclasses.replace(MALL, scenario="random_landmarks"), [-2.0, -2.0], [0.0, 0.0])
     write_baselines(de_a, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
     write_baselines(de_b, "shopping_mall", 1000, {"learned": ([-4.6], [-0.4]), "noop": ([-5.0], [-4.0])})
-    # seeds 0-2; seed 2's noop differs from de_b's seed 2, so those were other episodes and are not paired
-    write_baselines(maddpg, "shopping_mall", 1000, {"learned": ([-4.5, -4.8, -5.5], [-2.0, -1.0, -3.0]),
-                                                    "noop": ([-5.2, -5.4, -4.9], [-4.0, -4.0, -4.0])})
+    write_baselines(maddpg_a, "shopping_mall", 1000, {"learned": ([-4.5, -4.8], [-2.0, -1.0]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
+    # the same seed key as de_b, but another noop return: other evaluation episodes, not paired
+    write_baselines(maddpg_b, "shopping_mall", 1000, {"learned": ([-5.5], [-3.0]), "noop": ([-4.9], [-4.0])})
+    # noop's return equals de_a's first seed's, but the key (seed 1 of 1) is another seed's
+    write_baselines(maddpg_c, "shopping_mall", 1000, {"learned": ([-5.1], [-3.0]), "noop": ([-5.2], [-4.0])})
     write_baselines(other_task, "random_landmarks", 1000, {"learned": ([-2.0, -2.0], [0.0, 0.0]), "noop": ([-5.2, -5.4], [0.0, 0.0])})
     result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
     (row,) = result["paired"]
-    assert (row["x"], row["y"], row["task"], row["seeds"]) == ("de_maddpg+td3+per", "maddpg", "shopping_mall", [0, 1])
+    assert (row["x"], row["y"], row["task"]) == ("de_maddpg+td3+per", "maddpg", "shopping_mall")
+    assert row["seeds"] == [[0, 2, 0], [0, 2, 1]]
     glob_, local = row["metrics"]["global_return"], row["metrics"]["local_return"]
     assert glob_["per_seed"] == pytest.approx([0.5, -0.2])
     assert local["per_seed"] == pytest.approx([1.7, 0.5])
-    mean, half = t_interval([1.7, 0.5])  # 1.1 ± 7.62: t with 1 degree of freedom is 12.7
+    mean, half = t_interval([1.7, 0.5])  # 1.10 ± 7.62: t with 1 degree of freedom is 12.7
     assert local["mean"] == pytest.approx(mean) and local["ci95"] == pytest.approx(half)
     section = open(tmp_path / "out" / "report.md").read().split("## Between experiments")[1].split("\n## ")[0]
-    assert "| de_maddpg+td3+per | maddpg | shopping_mall | 0, 1 |" in section
+    assert "| de_maddpg+td3+per | maddpg | shopping_mall | 2 |" in section
     assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
 
 

@@ -893,23 +893,25 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
-def _per_seed(group: Group, scenario: str) -> dict[int, dict[str, float]]:
-    """seed -> {metric: learned value, "noop": noop's global return} from the group's baselines files."""
+def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[str, float]]:
+    """(run seed, seeds, index) -> {metric: learned value, "noop": noop's global return} from the
+    group's baselines files. A seed is named by all three because its key is `split(key(seed), seeds)[index]`."""
     values = {}
     for run in group.runs:
         policies = run.baselines.get(scenario)
         if policies is None or "noop" not in policies:
             continue
         for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
-            values[run.config.seed + i] = {"noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
+            values[(run.config.seed, run.config.seeds, i)] = {
+                "noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
     return values
 
 
 def paired_rows(groups: list[Group]) -> list[dict]:
     """Every two experiments on one task, paired per seed where both played the same evaluation
-    episodes: the seed numbers agree and so does noop's return on them (noop's return is a function
-    of the episodes alone, so equal values are the check that the keys were the same). X − Y per
-    seed, mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
+    episodes: the same seed key and the same noop return on them (noop's return depends on the
+    episodes alone, so a different episode count or evaluation seed shows there). X − Y per seed,
+    mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
     rows = []
     for i, x in enumerate(groups):
         for y in groups[i + 1:]:
@@ -920,7 +922,7 @@ def paired_rows(groups: list[Group]) -> list[dict]:
             seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
             if not seeds:
                 continue
-            rows.append({"x": x.label, "y": y.label, "task": x.task, "seeds": seeds,
+            rows.append({"x": x.label, "y": y.label, "task": x.task, "seeds": [list(s) for s in seeds],
                          "metrics": {m: rundir.summary_stats(_floats([xs[s][m] - ys[s][m] for s in seeds]))
                                      for m in METRICS}})
     return rows
@@ -929,12 +931,12 @@ def paired_rows(groups: list[Group]) -> list[dict]:
 def paired_markdown(rows: list[dict]) -> list[str]:
     lines = ["## Between experiments (same evaluation episodes)", "",
              "Two experiments on one task, paired per seed where both played the very same evaluation episodes "
-             "(same seed, and noop's return on them equal): X − Y per seed, ± the 95% t half-width over those seeds, "
-             "and where that interval lies against 0.", ""]
+             "(the same seed key, `--seed` and `--seeds` of the run and the index in it, and noop's return on them equal): "
+             "X − Y per seed, ± the 95% t half-width over those seeds, and where that interval lies against 0.", ""]
     if not rows:
         return lines + ["No two experiments share evaluation episodes (`demaddpg evaluate RUN --baselines` on the same seeds).", ""]
     header = ["X", "Y", "task", "seeds"] + [f"X − Y, {m.replace('_', ' ')}" for m in METRICS]
-    body = [[row["x"], row["y"], row["task"], ", ".join(map(str, row["seeds"]))]
+    body = [[row["x"], row["y"], row["task"], str(len(row["seeds"]))]
             + [f"{_stat_text(row['metrics'][m])} ({verdict(row['metrics'][m])})" for m in METRICS] for row in rows]
     return lines + md_table(header, body) + [""]
 
