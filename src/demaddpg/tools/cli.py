@@ -286,7 +286,9 @@ def probe(config: Annotated[Probe, tyro.conf.arg(name="")] = Probe()) -> None:
 def report(config: Annotated[ReportConfig, tyro.conf.arg(name="")]) -> None:
     """The paper's Tables I–V (Markdown, LaTeX with --format md,tex), learning curves with CI bands, the
     single-seed stability plot and rliable's IQM / probability of improvement, from the run directories
-    found under RUNS. Writes report.md, report.json, tables.tex and PNG/SVG figures into --out."""
+    found under RUNS; where runs were evaluated with `evaluate --baselines`, the paired differences
+    with noop and greedy and between experiments that played the same episodes. Writes report.md,
+    report.json, tables.tex and PNG/SVG figures into --out."""
     from demaddpg.tools.report import write_report
 
     try:
