@@ -912,13 +912,13 @@ def paired_rows(groups: list[Group]) -> list[dict]:
     episodes: the same seed key and the same noop return on them (noop's return depends on the
     episodes alone, so a different episode count or evaluation seed shows there). X − Y per seed,
     mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
+    single = [g for g in groups if not g.multi]
+    values = [_per_seed(g, g.config.scenario_label) for g in single]
     rows = []
-    for i, x in enumerate(groups):
-        for y in groups[i + 1:]:
-            if x.multi or y.multi or x.task != y.task:
+    for i, (x, xs) in enumerate(zip(single, values)):
+        for y, ys in zip(single[i + 1:], values[i + 1:]):
+            if x.task != y.task:
                 continue
-            scenario = x.config.scenario_label
-            xs, ys = _per_seed(x, scenario), _per_seed(y, scenario)
             seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
             if not seeds:
                 continue
