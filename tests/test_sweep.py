@@ -30,7 +30,7 @@ SMOKE_IDS = [f"shopping_mall/{v}/seed{k}" for v in ("de_maddpg+td3+per", "maddpg
 TABLE_I_COLUMNS = {"de_maddpg+td3+per", "de_maddpg+td3", "de_maddpg+per", "de_maddpg", "maddpg", "ddpg"}
 TABLE_III_COLUMNS = {"de_maddpg+uvfa+td3+per", "de_maddpg+uvfa+td3", "de_maddpg+uvfa+per", "de_maddpg+uvfa",
                      "maddpg+uvfa", "ddpg+uvfa"}
-"""The algorithm names of the paper's tables (`/work/shared/paper/tables.csv`)."""
+"""The algorithm names of the paper's tables (`docs/paper/tables.csv`)."""
 
 
 def run_dir(out, unit_id):
