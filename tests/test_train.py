@@ -196,17 +196,45 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     with pytest.raises(SystemExit, match=r"seed_index must be in \[0, 2\), got 2"):
         main(["render", "--run", run_dir, "--seed-index", "2", "--out", str(gif)])
 
-    # A committed policy (actors of one seed) plays exactly as it did inside its run.
-    from demaddpg.tools.demo import committed_policy
-    from demaddpg.tools.learned import export_policy
+    # Every finished run holds its actors alone beside its parameters.
+    assert json.load(open(os.path.join(run_dir, "policy.json")))["seed_indices"] == [0, 1]
 
+    # An exported policy directory (actors only) evaluates exactly as its run: same keys, same numbers;
+    # another evaluation seed draws other episodes.
+    from demaddpg.training.policy import export_policy, load_policy
+
+    full = tmp_path / "exported"
+    capsys.readouterr()
+    main(["export", run_dir, str(full)])
+    assert {"actors.msgpack", "config.json", "policy.json", "metrics.csv", "final_eval.json"} <= set(os.listdir(full))
+    assert not {"params.msgpack", "checkpoint.msgpack"} & set(os.listdir(full))
+    again = evaluate_run(str(full), episodes=4, baselines=True)
+    for name in ("learned", "noop", "greedy"):
+        assert again["policies"][name] == out["policies"][name]
+    other = evaluate_run(str(full), episodes=4, seed=1, baselines=True)
+    assert other["policies"]["noop"]["global_return"]["per_seed"] != out["policies"]["noop"]["global_return"]["per_seed"]
+    assert os.path.isfile(full / "eval__shopping_mall__4__seed1__baselines.json")
+    main(["render", "--run", str(full), "--seed-index", "1", "--out", str(tmp_path / "exported.gif"), "--size", "64"])
+
+    # A policy of one seed plays as that seed did inside its run, on that seed's own keys.
     policy_dir = tmp_path / "learned"
-    export_policy(run_dir, str(policy_dir), seed_index=1)
-    assert sorted(os.listdir(policy_dir)) == ["actors.msgpack", "config.json"]
+    export_policy(run_dir, str(policy_dir), seed_indices=(1,))
+    assert sorted(os.listdir(policy_dir)) == ["actors.msgpack", "config.json", "policy.json"]
+    one = evaluate_run(str(policy_dir), episodes=4)
+    assert one["seed_indices"] == [1]
+    assert one["policies"]["learned"]["global_return"]["per_seed"] == out["policies"]["learned"]["global_return"]["per_seed"][1:]
+    with pytest.raises(SystemExit, match=r"one of the seeds held \(1\), got 0"):
+        main(["render", "--run", str(policy_dir), "--seed-index", "0", "--out", str(gif)])
+    with pytest.raises(ValueError, match=r"seed_index must be in \[0, 2\), got 5"):
+        export_policy(run_dir, str(tmp_path / "bad"), seed_indices=(5,))
+    with pytest.raises(ValueError, match="neither params.msgpack .* nor actors.msgpack"):
+        evaluate_run(str(_config_only(tmp_path, run_dir)), episodes=4)
+
+    from demaddpg.tools.demo import committed_policy
+
     rows = committed_policy(policy_dir, tmp_path, episodes=4, seed=0, gifs=False)
     assert [r["policy"] for r in rows] == ["learned", "noop", "greedy"]
     from demaddpg.envs.rollout import evaluate_policy
-    from demaddpg.tools.learned import load_policy
     from demaddpg.training.collectors import learned_policy
 
     env, policy, _ = load_policy(str(policy_dir))
@@ -216,6 +244,14 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     key = jax.random.fold_in(jax.random.key(0), 1000)
     np.testing.assert_allclose(rows[0]["global_return"][0], float(evaluate_policy(env, in_run, key, 4).global_return.mean()),
                                rtol=1e-5)
+
+
+def _config_only(tmp_path, run_dir):
+    """A directory with a run's config.json and no parameters of any kind."""
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    (bare / "config.json").write_text(open(os.path.join(run_dir, "config.json")).read())
+    return bare
 
 
 RESUME = dataclasses.replace(TINY, episodes=12)

@@ -108,7 +108,7 @@ def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario:
     """Evaluate a run's deterministic policies on held-out keys (mean ± 95% CI over seeds).
 
     Args:
-        run_dir: Run directory written by `demaddpg train`.
+        run_dir: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`).
         episodes: Episodes per seed.
         scenario: Evaluate on this scenario instead of the one trained on.
         seed: Selects the held-out evaluation keys.
@@ -124,6 +124,25 @@ def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario:
     except ValueError as error:
         raise SystemExit(f"error: {error}")
     print(json_module.dumps(result) if json else format_result(result))
+
+
+def export(run_dir: tyro.conf.Positional[str], out: tyro.conf.Positional[str],
+           seed_indices: tuple[int, ...] | None = None) -> None:
+    """Write a run's actors (no critics, optimisers or replay: a few hundred kB per seed) with its config to a
+    policy directory that `evaluate`, `render --run` and `report` read as they read the run itself; with
+    every seed exported, its metrics and evaluations are copied too.
+
+    Args:
+        run_dir: A finished run directory (or another policy directory).
+        out: The policy directory to write.
+        seed_indices: Which of the run's seeds (0-based); default: all of them.
+    """
+    from demaddpg.training.policy import export_policy
+
+    try:
+        print(f"wrote {export_policy(run_dir, out, seed_indices)}")
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
 
 
 def bench(
@@ -205,7 +224,7 @@ def render(
     Args:
         scenario: random_landmarks, shopping_mall, street or pie_in_the_face (ignored with --run: the run's own env).
         policy: Scripted policy: noop, random or greedy (ignored with --run).
-        run: Run directory of `demaddpg train` whose learned policy is animated.
+        run: Run directory of `demaddpg train`, or a policy directory (`demaddpg export`), whose learned policy is animated.
         seed_index: Which of the run's seeds (0-based).
         episodes: Consecutive episodes in the animation (max_steps + 1 frames each).
         out: Output file, .gif or .mp4.
@@ -229,12 +248,13 @@ def render(
 
 
 def learned_policy_of_run(run_dir: str, seed_index: int = 0):
-    """(env, Policy, label) of seed `seed_index` of a finished run on the built-in scenarios."""
-    from demaddpg.tools.learned import seed_actors
+    """(env, Policy, label) of seed `seed_index` of a finished run or an exported policy on the built-in scenarios."""
     from demaddpg.training.collectors import learned_policy
     from demaddpg.training.config import make_env
+    from demaddpg.training.policy import load_run_actors
 
-    trainer, actors = seed_actors(run_dir, seed_index)
+    run = load_run_actors(run_dir)
+    trainer, actors = run.trainer, run.seed(seed_index)
     config = trainer.config
     if config.env:
         raise ValueError(f"{run_dir} trained on an own env ({config.env}); render it with that env's own render()")
@@ -332,6 +352,7 @@ def main(args: list[str] | None = None) -> None:
         {
             "train": _train_command(_preset_from_args(args if args[:1] == ["train"] else []), args),
             "evaluate": evaluate,
+            "export": export,
             "bench": bench,
             "demo": demo,
             "render": render,

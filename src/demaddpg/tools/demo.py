@@ -86,7 +86,7 @@ def live_training(out_dir: Path, episodes: int, seed: int) -> dict:
 
 def committed_policy(policy_dir: Path, out_dir: Path, episodes: int, seed: int, gifs: bool) -> list[dict] | None:
     """The committed learned guards beside noop and greedy on the same keys, and their GIF."""
-    from demaddpg.tools.learned import load_policy
+    from demaddpg.training.policy import load_policy
 
     if not (policy_dir / "actors.msgpack").is_file():
         print(f"\n(no committed policy under {policy_dir}: skipped)")

@@ -28,7 +28,7 @@ from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import rundir, streams
 from demaddpg.training.collectors import EVAL_METRICS, learned_policy
 from demaddpg.training.config import SCENARIOS, make_env
-from demaddpg.training.loop import load_run_learner, seed_key_array
+from demaddpg.training.policy import load_run_actors
 
 
 def _ci95(values: np.ndarray) -> float | None:
@@ -67,28 +67,36 @@ def _paired(learned, baseline) -> dict:
     return out
 
 
+def eval_file(run_dir: str, scenario: str, episodes: int, seed: int = 0, baselines: bool = False) -> str:
+    """Where `evaluate_run` writes: `eval__<scenario>__<episodes>[__seed<S>][__baselines].json` (seed 0 unnamed,
+    so the files written before `--seed` was named keep their names)."""
+    name = f"eval__{scenario}__{episodes}" + (f"__seed{seed}" if seed else "") + ("__baselines" if baselines else "")
+    return os.path.join(run_dir, name + ".json")
+
+
 def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None, seed: int = 0,
                  baselines: bool = False) -> dict:
-    """Evaluate the final parameters of `run_dir` (and, with `baselines`, noop / random / greedy on the
-    same keys); writes `eval__<scenario>__<episodes>[__baselines].json` there and returns it."""
+    """Evaluate the final actors of a run or policy directory (and, with `baselines`, noop / random / greedy on
+    the same keys) on the test episodes of evaluation seed `seed`; writes `eval_file(...)` there and returns it."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if scenario is not None and scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
-    trainer, learner = load_run_learner(run_dir)
-    config = trainer.config
+    run = load_run_actors(run_dir)
+    trainer, actors, config = run.trainer, run.actors, run.trainer.config
     if config.env and (scenario is not None or baselines):
         raise ValueError("--scenario and --baselines apply to runs on the built-in scenarios, not to own envs")
-    keys = streams.streams(seed_key_array(config), streams.TEST, seed)
+    keys = streams.streams(run.seed_keys, streams.TEST, seed)
     target = config if scenario is None else dataclasses.replace(config, scenario=scenario, scenarios="")
     result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label,
-              "scenario": target.scenario_label, "episodes": episodes, "seeds": config.seeds}
+              "scenario": target.scenario_label, "episodes": episodes, "seed": seed,
+              "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices)}
     if config.env:
-        per_seed = jax.device_get(trainer.evaluate(learner.actors, keys, episodes))
+        per_seed = jax.device_get(trainer.evaluate(actors, keys, episodes))
         result["policies"] = {"learned": {m: rundir.summary_stats(per_seed[m]) for m in EVAL_METRICS}}
     else:
         env = make_env(target)
-        learned = _learned_episodes(trainer.spec, env, learner.actors, keys, episodes)
+        learned = _learned_episodes(trainer.spec, env, actors, keys, episodes)
         result["policies"] = {"learned": _policy_summary(learned)}
         if baselines:
             # The scripted policies act with forces every step whatever the learner's action repeat and space:
@@ -99,9 +107,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
                 scripted = _scripted_episodes(scripted_env, policy_fn(name), keys, episodes)
                 result["policies"][name] = _policy_summary(scripted)
                 result["paired"][name] = _paired(learned, scripted)
-    suffix = "__baselines" if baselines else ""
-    rundir.atomic_write(os.path.join(run_dir, f"eval__{target.scenario_label}__{episodes}{suffix}.json"),
-                        json.dumps(result, indent=2))
+    rundir.atomic_write(eval_file(run_dir, target.scenario_label, episodes, seed, baselines), json.dumps(result, indent=2))
     return result
 
 

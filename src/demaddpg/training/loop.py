@@ -244,6 +244,7 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
     if not result.finished:
         return
     rundir.save_learner(os.path.join(run_dir, rundir.PARAMS), result.state.learner)
+    rundir.write_actors(run_dir, result.state.learner.actors, range(config.seeds), run_dir)
     rundir.write_final_eval(run_dir, result.final_eval, trainer.env_label, config.algo_label,
                             config.final_eval_episodes, config.seeds, elapsed + time.time() - begin)
 

@@ -1,9 +1,10 @@
 """The run directory (SPEC §3): config.json, metrics.csv, TensorBoard, checkpoint.msgpack,
-params.msgpack and final_eval.json, every file written atomically.
+params.msgpack, actors.msgpack with policy.json, and final_eval.json, every file written atomically.
 
 `checkpoint.msgpack` holds the complete `TrainState` after the last finished chunk (learners with
 optimiser states and targets, replay with sum-tree, keys, the JAX envs' states), the metrics so
-far and the training wall time; `final_eval.json`, written last, marks a finished run.
+far and the training wall time; `params.msgpack` the final learners of every seed; `actors.msgpack`
+their actors alone (what `training.policy` exports); `final_eval.json`, written last, marks a finished run.
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ CONFIG = "config.json"
 CHECKPOINT = "checkpoint.msgpack"
 CHECKPOINT_VERSION = 2
 PARAMS = "params.msgpack"
+ACTORS = "actors.msgpack"
+"""The actors of every seed, stacked [S, ...]: what `training.policy` exports and re-evaluates."""
+POLICY = "policy.json"
+"""Which of the run's seeds actors.msgpack holds (`seed_indices`), and where they came from."""
 FINAL_EVAL = "final_eval.json"
 
 
@@ -139,6 +144,15 @@ def state_from_bytes(data: bytes, template):
 
 def save_learner(path: str, learner) -> None:
     atomic_write(path, serialization.to_bytes(jax.device_get(learner)))
+
+
+def write_actors(path: str, actors, seed_indices, source: str) -> None:
+    """actors.msgpack (stacked over `seed_indices`) and policy.json in the directory `path`, atomically."""
+    atomic_write(os.path.join(path, ACTORS), serialization.to_bytes(jax.device_get(actors)))
+    atomic_write(os.path.join(path, POLICY), json.dumps(
+        {"seed_indices": [int(i) for i in seed_indices], "source": source,
+         "note": "actors only (no critics, optimisers or replay); seed i plays on seed_key_array(config)[i]"},
+        indent=2))
 
 
 def load_learner(path: str, template):

@@ -1,0 +1,133 @@
+"""Exported policies: a run's actors as a small directory that `evaluate`, `render` and `report` read
+as they read the run directory itself.
+
+A policy directory holds
+
+    config.json       the run's resolved config (its seed and seeds name the evaluation keys)
+    actors.msgpack    the actors of the exported seeds, stacked on a leading seed axis [S', ...]
+    policy.json       which of the run's seeds they are (`seed_indices`), and where they came from
+    metrics.csv, final_eval.json, eval__*.json   copied from the run when every seed is exported
+
+No critics, optimiser states or replay: a few hundred kB per seed. Seed `i` of the run is evaluated
+on the same keys from the export as from the run (`seed_key_array(config)[i]`), so a re-evaluation
+with the same `--seed` reproduces the run's numbers, and another `--seed` draws new episodes.
+
+Every finished run also writes `actors.msgpack` and `policy.json` into its own directory, so a run
+directory with its checkpoint and parameters deleted is itself a policy directory.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import numpy as np
+from flax import serialization
+
+from demaddpg.training import rundir
+from demaddpg.training.loop import make_trainer, seed_key_array, state_template
+from demaddpg.training.state import Trainer
+
+ACTORS, POLICY, write_actors = rundir.ACTORS, rundir.POLICY, rundir.write_actors
+COPIED = ("metrics.csv", rundir.FINAL_EVAL, "eval__*.json")
+"""Files of the run copied into a full export (they describe every seed, so not into a partial one)."""
+
+
+@dataclass(frozen=True)
+class RunActors:
+    """The actors of a run directory or of a policy directory, with the keys their seeds were evaluated on."""
+
+    trainer: Trainer
+    actors: object
+    """Actor parameters stacked over the seeds held: [S', N, ...] leaves."""
+    seed_indices: tuple[int, ...]
+    """The run's seed index of each of the S' seeds held (all of `range(config.seeds)` for a whole run)."""
+
+    @property
+    def seed_keys(self) -> jax.Array:
+        """[S'] run keys of the seeds held (`seed_key_array(config)` at `seed_indices`)."""
+        return seed_key_array(self.trainer.config)[np.asarray(self.seed_indices)]
+
+    def seed(self, seed_index: int):
+        """The actors of the run's seed `seed_index` (ValueError naming the seeds held)."""
+        if seed_index not in self.seed_indices:
+            held = ", ".join(map(str, self.seed_indices))
+            raise ValueError(f"seed_index must be one of the seeds held ({held}), got {seed_index}"
+                             if len(self.seed_indices) != self.trainer.config.seeds
+                             else f"seed_index must be in [0, {self.trainer.config.seeds}), got {seed_index}")
+        position = self.seed_indices.index(seed_index)
+        return jax.tree.map(lambda x: np.asarray(x[position]), self.actors)
+
+
+def _actor_template(trainer: Trainer, seeds: int):
+    return jax.tree.map(lambda s: np.zeros((seeds,) + s.shape[1:], s.dtype), state_template(trainer).learner.actors)
+
+
+def read_seed_indices(path: str, seeds: int) -> tuple[int, ...]:
+    """The seed indices of policy.json in `path` (every seed of the run when there is none)."""
+    info = path and os.path.join(path, POLICY)
+    if not info or not os.path.isfile(info):
+        return tuple(range(seeds))
+    with open(info) as f:
+        indices = tuple(int(i) for i in json.load(f)["seed_indices"])
+    if not indices or any(not 0 <= i < seeds for i in indices) or len(set(indices)) != len(indices):
+        raise ValueError(f"{info}: seed_indices {list(indices)} must be distinct seeds of the run's {seeds}")
+    return indices
+
+
+def load_run_actors(path: str, env_fn: Callable[[], object] | None = None) -> RunActors:
+    """The actors of a finished run directory (from params.msgpack) or of a policy directory (actors.msgpack)."""
+    config = rundir.read_config(path)
+    params, actors_file = os.path.join(path, rundir.PARAMS), os.path.join(path, ACTORS)
+    trainer = make_trainer(config, env_fn)
+    if os.path.isfile(params):
+        learner = rundir.load_learner(params, state_template(trainer).learner)
+        return RunActors(trainer, learner.actors, tuple(range(trainer.config.seeds)))
+    if os.path.isfile(actors_file):
+        indices = read_seed_indices(path, trainer.config.seeds)
+        with open(actors_file, "rb") as f:
+            actors = serialization.from_bytes(_actor_template(trainer, len(indices)), f.read())
+        return RunActors(trainer, actors, indices)
+    raise ValueError(f"{path} has no parameters: neither {rundir.PARAMS} (a finished run; an interrupted one "
+                     f"resumes with `demaddpg train --resume {path}`) nor {ACTORS} (an exported policy)")
+
+
+def export_policy(run_dir: str, out_dir: str, seed_indices: tuple[int, ...] | None = None) -> str:
+    """Write the actors of `seed_indices` (default: every seed) of a run or policy directory to `out_dir`,
+    with its config; a full export also copies its metrics and evaluations."""
+    run = load_run_actors(run_dir)
+    if run.trainer.config.env:
+        raise ValueError("only runs on the built-in scenarios can be exported (an own env is code, not data)")
+    indices = run.seed_indices if seed_indices is None else tuple(seed_indices)
+    for i in indices:
+        run.seed(i)  # ValueError for a seed the source does not hold
+    if len(set(indices)) != len(indices) or not indices:
+        raise ValueError(f"seed_indices must be distinct and non-empty, got {list(indices)}")
+    stacked = jax.tree.map(lambda *xs: np.stack(xs), *[run.seed(i) for i in indices])
+    os.makedirs(out_dir, exist_ok=True)
+    rundir.atomic_write(os.path.join(out_dir, rundir.CONFIG), rundir.config_to_json(run.trainer.config))
+    write_actors(out_dir, stacked, indices, os.path.normpath(run_dir))
+    if indices == tuple(range(run.trainer.config.seeds)):
+        for pattern in COPIED:
+            for file in glob.glob(os.path.join(run_dir, pattern)):
+                if os.path.abspath(os.path.dirname(file)) != os.path.abspath(out_dir):
+                    shutil.copyfile(file, os.path.join(out_dir, os.path.basename(file)))
+    return out_dir
+
+
+def load_policy(policy_dir: str, seed_index: int | None = None):
+    """(env, deterministic Policy, config) of one seed of a policy or run directory (default: the first held)."""
+    from demaddpg.training.collectors import learned_policy
+    from demaddpg.training.config import make_env
+
+    run = load_run_actors(policy_dir)
+    index = run.seed_indices[0] if seed_index is None else seed_index
+    return make_env(run.trainer.config), learned_policy(run.trainer.spec, run.seed(index)), run.trainer.config
+
+
+__all__ = ["ACTORS", "POLICY", "RunActors", "export_policy", "load_policy", "load_run_actors", "write_actors"]
