@@ -87,6 +87,11 @@ PAPER_MULTI_VARIANTS = (
 )
 """Tables III-IV's columns: DE-MAUPG (TD3+PER), (TD3), (PER), plain, MAUPG (maddpg+uvfa), UVFA (ddpg+uvfa)."""
 
+PROTECT = Variant("protect", tuple(
+    (name, getattr(TRAIN_PRESETS["protect"], name))
+    for name in ("algo", "td3", "per", "uvfa", "global_n_step", "clip_local_targets")))
+"""train's `protect` preset as a variant: DE-MADDPG (TD3+PER), n-step (n = 5) global targets, clipped local targets."""
+
 PRESETS: dict[str, SweepPreset] = {
     preset.name: preset for preset in (
         SweepPreset("paper-single", "the paper's Tables I-II: each variant trained on each scenario, 8 seeds, "
@@ -94,6 +99,12 @@ PRESETS: dict[str, SweepPreset] = {
         SweepPreset("paper-multi", "the paper's Tables III-IV: each variant trained on all four scenarios at once "
                     "(UVFA critics), 8 seeds, 20 000 episodes, evaluated on each scenario", PAPER_MULTI_VARIANTS,
                     SCENARIOS, multi_scenario=True, base=PAPER_BASE),
+        SweepPreset("scenes-protect-maddpg", "the protect preset and MADDPG on Pie-in-the-Face and Street, 4 seeds, "
+                    "the paper's budget (Tables I-II's empty columns, issue 19)", (PROTECT, algorithm("maddpg")),
+                    ("pie_in_the_face", "street"), seeds=4, base=PAPER_BASE),
+        SweepPreset("scenes-paper", "the paper's DE-MADDPG (TD3+PER) and DDPG on Pie-in-the-Face and Street, 2 seeds, "
+                    "the paper's budget", (algorithm("de_maddpg", td3=True, per=True), algorithm("ddpg")),
+                    ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE),
         SweepPreset("smoke", "seconds: DE-MADDPG (TD3+PER) and MADDPG on shopping_mall, 2 seeds, 8 episodes, "
                     "tiny networks", (algorithm("de_maddpg", td3=True, per=True), algorithm("maddpg")),
                     ("shopping_mall",), seeds=2, base=SMOKE_BASE),
@@ -106,4 +117,4 @@ PRESETS: dict[str, SweepPreset] = {
 """The presets `demaddpg sweep --preset` knows (`--list` shows them)."""
 
 
-__all__ = ["PRESETS", "SweepPreset", "Variant", "algorithm"]
+__all__ = ["PROTECT", "PRESETS", "SweepPreset", "Variant", "algorithm"]
