@@ -21,16 +21,7 @@ from demaddpg.envs.heuristics import POLICIES, policy_fn
 from demaddpg.envs.rollout import evaluate_policy
 from demaddpg.envs.scenarios import SCENARIOS
 from demaddpg.envs.render import render
-
-T_975 = 1.959964
-"""Normal 97.5% quantile: with hundreds of episodes Student's t is indistinguishable from it."""
-
-
-def mean_ci(values: np.ndarray) -> tuple[float, float]:
-    """Mean and half-width of its 95% confidence interval over episodes."""
-    values = np.asarray(values, np.float64)
-    half = T_975 * values.std(ddof=1) / np.sqrt(len(values)) if len(values) > 1 else float("nan")
-    return float(values.mean()), float(half)
+from demaddpg.stats import normal_mean_ci
 
 
 def policy_table(scenarios: tuple[str, ...], policies: tuple[str, ...], episodes: int, seed: int) -> list[dict]:
@@ -46,11 +37,11 @@ def policy_table(scenarios: tuple[str, ...], policies: tuple[str, ...], episodes
                 "scenario": scenario,
                 "policy": name,
                 "episodes": episodes,
-                "residual_threat": mean_ci(stats.residual_threat),
-                "unprotected_threat": mean_ci(stats.unprotected_threat),
-                "global_return": mean_ci(stats.global_return),
-                "local_return": mean_ci(stats.local_return),
-                "guards_in_band": mean_ci(stats.guards_in_band),
+                "residual_threat": normal_mean_ci(stats.residual_threat),
+                "unprotected_threat": normal_mean_ci(stats.unprotected_threat),
+                "global_return": normal_mean_ci(stats.global_return),
+                "local_return": normal_mean_ci(stats.local_return),
+                "guards_in_band": normal_mean_ci(stats.guards_in_band),
             })
     return rows
 
@@ -97,8 +88,9 @@ def committed_policy(policy_dir: Path, out_dir: Path, episodes: int, seed: int, 
     for name, policy in (("learned", learned), ("noop", policy_fn("noop")), ("greedy", policy_fn("greedy"))):
         stats = jax.tree.map(np.asarray, evaluate_policy(env, policy, key, episodes))
         rows.append({"scenario": config.scenario_label, "policy": name, "episodes": episodes,
-                     **{m: mean_ci(getattr(stats, m)) for m in ("residual_threat", "unprotected_threat", "global_return",
-                                                                "local_return", "guards_in_band")}})
+                     **{m: normal_mean_ci(getattr(stats, m))
+                        for m in ("residual_threat", "unprotected_threat", "global_return", "local_return",
+                                  "guards_in_band")}})
     print(f"\nCommitted learned guards ({policy_dir}: {config.algo_label}, {config.episodes} episodes, "
           f"schedule {config.schedule}) beside the scripted policies, {episodes} episodes on the same keys:")
     print(format_table(rows))

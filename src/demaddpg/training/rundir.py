@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
+from demaddpg.stats import summary_stats
 from demaddpg.training.config import TrainConfig
 
 METRIC_COLUMNS = (
@@ -159,21 +160,6 @@ def load_learner(path: str, template):
     """The learner of every seed saved at `path`, shaped like `template` (ShapeDtypeStructs)."""
     with open(path, "rb") as f:
         return serialization.from_bytes(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template), f.read())
-
-
-def summary_stats(values) -> dict:
-    """Mean and 95% Student-t confidence half-width (`None` with one value, and None for values that
-    are not finite: the JSON stays strict)."""
-    from scipy import stats
-
-    values = np.asarray(values, dtype=np.float64)
-    if not np.all(np.isfinite(values)):  # e.g. the residual threat of an own env that reports none
-        return {"mean": None, "ci95": None, "per_seed": [v if np.isfinite(v) else None for v in values.tolist()]}
-    mean = float(values.mean())
-    if values.size < 2:
-        return {"mean": mean, "ci95": None, "per_seed": values.tolist()}
-    half = float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size))
-    return {"mean": mean, "ci95": half, "per_seed": values.tolist()}
 
 
 def metric_rows(metrics: dict, seeds: int, wall: float) -> list[dict]:
