@@ -1,7 +1,10 @@
 """The algorithm family (SPEC §2): DDPG, MADDPG, MATD3 (`baselines`) and DE-MADDPG (`de_maddpg`).
 
 Each algorithm module exposes `Learner`, `init(spec, key)` and `train_phase(spec, replay,
-learner, buffer, key, beta)`; `algorithm(name)` picks the module of a name.
+learner, buffer, key, beta)`, and for `demaddpg diagnose` `state_critics(spec, learner, obs,
+actions, goal) -> {name: value}` (its critics at one state: a team critic named `global`, a
+scalar, where the algorithm has one, and one per-agent critic, [N]) with `CRITIC_REWARDS`
+({name: the reward that critic learns: global, local or total}); `algorithm(name)` picks the module of a name.
 """
 
 from types import ModuleType

@@ -63,6 +63,18 @@ def critic_inputs(spec: AlgoSpec, obs: jax.Array, actions: jax.Array, goal: jax.
     return local_inputs(spec, obs, actions, goal)
 
 
+CRITIC_REWARDS = {"agent": "total"}
+"""The critics `state_critics` returns, each with the reward it learns: `agent` (Q_i,1) the entangled r_i."""
+
+
+def state_critics(spec: AlgoSpec, learner: Learner, obs: jax.Array, actions: jax.Array,
+                  goal: jax.Array) -> dict[str, jax.Array]:
+    """The critics at one state and joint action (what `demaddpg diagnose` reads): `agent` Q_i,1(x_i, a) [N],
+    each agent's first twin. obs: [N, O], actions: [N, A], goal: [G]."""
+    inputs = critic_inputs(spec, obs[None], actions[None], goal[None])
+    return {"agent": apply_per_agent(spec, learner.critics, inputs)[:, 0, 0]}
+
+
 def critic_loss(spec: AlgoSpec, critics: Params, learner: Learner, batch: Transition, weights: jax.Array,
                 key: jax.Array):
     """IS-weighted MSE of the [N, K] critics on the entangled reward -> (loss, |δ| averaged over N and K: [B]).

@@ -94,6 +94,21 @@ def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, b
     return jnp.sum(jnp.mean((q - jax.lax.stop_gradient(y)) ** 2, axis=-1))
 
 
+CRITIC_REWARDS = {"global": "global", "local": "local"}
+"""The critics `state_critics` returns, each with the reward it learns: `global` (the team critic Q_g,1) r_g,
+`local` (Q_l,i) r_l,i."""
+
+
+def state_critics(spec: AlgoSpec, learner: Learner, obs: jax.Array, actions: jax.Array,
+                  goal: jax.Array) -> dict[str, jax.Array]:
+    """The critics at one state and joint action (what `demaddpg diagnose` reads): `global` Q_g,1(s, a) []
+    and `local` Q_l,i(o_i, a_i) [N]. obs: [N, O], actions: [N, A], goal: [G]."""
+    q_global = critic_apply(spec.global_critic_model, first_twin(learner.global_critic),
+                            central_inputs(spec, obs, actions, goal))
+    q_local = apply_local(spec, learner.local_critics, local_inputs(spec, obs[None], actions[None], goal[None]))[:, 0]
+    return {"global": q_global, "local": q_local}
+
+
 def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Q_g,1(s, a_1..own_i..a_N) and Q_l,i(o_i, own_i) for every agent i: ([N, B], [N, B]).
 
