@@ -3,7 +3,7 @@
 import jax
 import pytest
 
-from demaddpg.tools.bench import bench_env, scan_rollout
+from demaddpg.tools.bench.env import bench_env, scan_rollout
 from demaddpg.tools.cli import main
 from demaddpg.tools.demo import demo
 from demaddpg.envs import make
@@ -54,7 +54,7 @@ def test_demo_table_and_gifs(tmp_path, capsys):
 
 
 def test_matmul_flops_counts_scan_bodies_by_length_and_the_dearer_cond_branch():
-    from demaddpg.tools.bench_updates import matmul_flops
+    from demaddpg.tools.bench.updates import matmul_flops
 
     def f(x, w, flag):
         y = jax.lax.scan(lambda c, _: (c @ w, None), x, None, length=3)[0]  # 3 x [4,5]@[5,5]
@@ -67,7 +67,7 @@ def test_matmul_flops_counts_scan_bodies_by_length_and_the_dearer_cond_branch():
 
 
 def test_bench_updates_rows_and_phase_parts():
-    from demaddpg.tools.bench_updates import UpdatesBench, bench_updates
+    from demaddpg.tools.bench.updates import UpdatesBench, bench_updates
 
     rows, parts = bench_updates(UpdatesBench(batch_size=32, phases=1, repeats=1, capacity=256,
                                              variants="de_maddpg+td3+per,maddpg", breakdown=True))
@@ -82,7 +82,7 @@ def test_bench_updates_rows_and_phase_parts():
 
 
 def test_bench_train_extrapolates_from_its_measured_chunks():
-    from demaddpg.tools.bench_train import TrainBench, bench_train
+    from demaddpg.tools.bench.train import TrainBench, bench_train
 
     # 8 chunks of 16 episodes; 48 episodes' transitions act at random: chunks 0-2 warm, 3-7 train.
     args = TrainBench(variants="de_maddpg+td3+per", episodes=128, batch_size=32, num_envs=2, hidden=(8,),

@@ -1,4 +1,4 @@
-"""`demaddpg.tools.diagnose`: every reported number checked against an independent computation
+"""`demaddpg.tools.research.diagnose`: every reported number checked against an independent computation
 (hand-rolled episodes, direct `jax.grad`, hand loops over guard displacements)."""
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from demaddpg.algos.common import central_inputs, policy_actions
 from demaddpg.algos.networks import critic_apply
 from demaddpg.envs import threat
 from demaddpg.envs.heuristics import greedy_actions
-from demaddpg.tools import diagnose as diagnose_mod
-from demaddpg.tools.diagnose import (
+from demaddpg.tools.research import diagnose as diagnose_mod
+from demaddpg.tools.research.diagnose import (
     DIAGNOSIS, HORIZON, RADII, collect, diagnose_run, diagnosis_key, discounted_returns, episode_keys,
     format_diagnosis, summarise,
 )

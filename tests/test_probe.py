@@ -13,7 +13,7 @@ import pytest
 from demaddpg.envs import make, observe, threat
 from demaddpg.envs.heuristics import random_policy
 from demaddpg.envs.rollout import episode
-from demaddpg.tools.probe import Probe, fit, format_probe, parse_hidden, probe_data, run_probe, score
+from demaddpg.tools.research.probe import Probe, fit, format_probe, parse_hidden, probe_data, run_probe, score
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
@@ -74,7 +74,7 @@ def test_the_probe_end_to_end_writes_its_result(tmp_path):
 
 
 def test_standardised_inputs_have_zero_mean_and_unit_spread_on_the_training_set(monkeypatch):
-    import demaddpg.tools.probe as probe
+    import demaddpg.tools.research.probe as probe
 
     seen = []
     real_fit = probe.fit
@@ -104,7 +104,7 @@ def test_the_smoothed_blocked_amount_matches_the_normal_law_on_a_hand_worked_sce
     from scipy.stats import norm
 
     from demaddpg.envs.scenarios import scenario_params
-    from demaddpg.tools.probe import blocked_amount, smoothed_blocked
+    from demaddpg.tools.research.probe import blocked_amount, smoothed_blocked
 
     p = scenario_params("random_landmarks", occlusion="body")
     r, d, sigma = p.guard_size, 0.05, 0.03
@@ -121,7 +121,7 @@ def test_the_smoothed_blocked_amount_matches_the_normal_law_on_a_hand_worked_sce
 
 
 def test_the_ceiling_falls_as_the_resolution_coarsens_and_is_exact_at_a_fine_one():
-    from demaddpg.tools.probe import probe_states, resolution_ceiling
+    from demaddpg.tools.research.probe import probe_states, resolution_ceiling
 
     env = make("random_landmarks", action_space="goal", layout="reference")
     states, blocked = probe_states(env, jax.random.key(4), 40)

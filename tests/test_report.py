@@ -13,7 +13,10 @@ import pytest
 from scipy import stats
 
 from demaddpg.tools.cli import main
-from demaddpg.tools.report import ReportConfig, group_curves, group_runs, load_run, mean_and_band, write_report
+from demaddpg.stats import mean_and_band
+from demaddpg.tools.report import ReportConfig, write_report
+from demaddpg.tools.report.figures import group_curves
+from demaddpg.tools.report.runs import group_runs, load_run
 from demaddpg.training.config import TrainConfig
 from demaddpg.training.rundir import config_to_json
 
@@ -304,7 +307,7 @@ def test_iqm_and_probability_of_improvement_equal_rliable_called_directly(runs, 
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
-    from demaddpg.tools.report import iqm_interval
+    from demaddpg.stats import iqm_interval
 
     value, low, high = iqm_interval(np.array([7.0, 1.0, 100.0, 3.0, 2.0, 6.0, 5.0, 4.0]), REPS, BOOT_SEED)
     assert value == pytest.approx(np.mean([3.0, 4.0, 5.0, 6.0]))

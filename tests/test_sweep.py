@@ -13,13 +13,14 @@ import sys
 import pytest
 
 from demaddpg.envs import SCENARIOS
-from demaddpg.tools import sweep_presets
 from demaddpg.tools.cli import main
-from demaddpg.tools.sweep import (
-    SINGLE_THREAD_XLA_FLAGS, Layout, StatusFile, UnitResult, command_of, format_status, plan_units, run_sweep,
-    run_unit, sweep_status, unit_lock, write_or_check_plan,
-)
-from demaddpg.tools.sweep_presets import PRESETS, SMOKE_BASE, SweepPreset, Variant, algorithm
+from demaddpg.tools.experiments import presets
+from demaddpg.tools.experiments.backends import SINGLE_THREAD_XLA_FLAGS
+from demaddpg.tools.experiments.driver import run_sweep
+from demaddpg.tools.experiments.plan import command_of, plan_units, write_or_check_plan
+from demaddpg.tools.experiments.presets import PRESETS, SMOKE_BASE, SweepPreset, Variant, algorithm
+from demaddpg.tools.experiments.status import StatusFile, format_status, sweep_status
+from demaddpg.tools.experiments.units import Layout, UnitResult, run_unit, unit_lock
 from demaddpg.training import resolve
 from demaddpg.training.rundir import is_finished, read_config
 
@@ -109,7 +110,7 @@ def test_list_and_bad_input(tmp_path, capsys):
     assert "24 cells x 8 seeds" in listing and "de_maddpg+uvfa+td3+per" in listing
     out = str(tmp_path / "s")
     for args, message in [
-        (["--preset", "tables"], "valid presets: paper-single, paper-multi, smoke, smoke-multi"),
+        (["--preset", "tables"], f"valid presets: {', '.join(PRESETS)}"),
         (["--preset", "smoke", "--out", out, "--scenarios", "mall"], "valid scenarios: random_landmarks"),
         (["--preset", "smoke", "--out", out, "--variants", "ddpg"], r"its variants: de_maddpg\+td3\+per, maddpg"),
         (["--preset", "smoke", "--out", out, "--workers", "2", "--vmap-seeds"], "two layouts"),
@@ -118,6 +119,7 @@ def test_list_and_bad_input(tmp_path, capsys):
         (["--preset", "smoke"], "needs --out"),
         (["--status", str(tmp_path)], "not a sweep directory"),
         (["--list", "--preset", "smoke"], "give one of"),
+        (["--summary", str(tmp_path)], "not a sweep directory"),
     ]:
         with pytest.raises(SystemExit, match=message):
             main(["sweep"] + args)
@@ -197,7 +199,7 @@ def test_a_failing_unit_is_recorded_and_the_others_go_on(tmp_path, monkeypatch, 
         (Variant("bad-schedule", (("algo", "maddpg"), ("uvfa", True), ("schedule", "hourly"))),
          algorithm("maddpg", uvfa=True)),
         ("shopping_mall", "street"), multi_scenario=True, seeds=2, base=SMOKE_BASE)
-    monkeypatch.setitem(sweep_presets.PRESETS, "broken", broken)
+    monkeypatch.setitem(presets.PRESETS, "broken", broken)
     out = str(tmp_path / "broken")
     with pytest.raises(SystemExit) as exit_status:
         main(["sweep", "--preset", "broken", "--out", out, "--vmap-seeds", "--no-progress"])

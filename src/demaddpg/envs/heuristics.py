@@ -136,8 +136,12 @@ def greedy_actions(p: ScenarioParams, state: EnvState) -> jax.Array:
     return steer(p, state.guard_pos, state.guard_vel, waypoint)
 
 
-def _shared_params(env: Env) -> ScenarioParams:
-    """The parameters the greedy policy reads; a multi-scenario env must agree on them."""
+def shared_params(env: Env) -> ScenarioParams:
+    """The scenario parameters that the greedy policy and the threat read (guard count, time step,
+    damping, sensitivity, sizes, threat radius, band, occlusion rule), for a one- or multi-scenario env.
+
+    They are the first scenario's; ValueError if another scenario of the env sets one of them differently.
+    """
     fields = ("num_guards", "dt", "damping", "guard_sensitivity", "guard_size", "vip_size", "bystander_size",
               "threat_radius", "band_min", "band_max", "occlusion")
     first = env.scenarios[0]
@@ -161,7 +165,7 @@ def random_policy(key: jax.Array, env: Env, state: EnvState, obs: jax.Array) -> 
 
 def greedy_policy(key: jax.Array, env: Env, state: EnvState, obs: jax.Array) -> jax.Array:
     """The greedy blocking policy (`greedy_actions`); deterministic, `key` is unused."""
-    return greedy_actions(_shared_params(env), state)
+    return greedy_actions(shared_params(env), state)
 
 
 POLICIES: dict[str, Policy] = {"noop": noop_policy, "random": random_policy, "greedy": greedy_policy}

@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from typing import Annotated, Union
 
 import tyro
 
-from demaddpg.tools.bench import EnvBench, run_env_bench
-from demaddpg.tools.bench_train import TrainBench, bench_train
-from demaddpg.tools.bench_updates import ReplayBench, UpdatesBench, bench_replay, bench_updates, print_table
-from demaddpg.tools.fidelity import Fidelity
-from demaddpg.tools.sweep import SweepOptions
+from demaddpg.tools.bench.env import EnvBench
+from demaddpg.tools.bench.train import TrainBench
+from demaddpg.tools.bench.updates import ReplayBench, UpdatesBench
+from demaddpg.tools.experiments.options import SweepOptions
 from demaddpg.tools.params import Params
-from demaddpg.tools.probe import Probe
-from demaddpg.tools.report import ReportConfig
+from demaddpg.tools.report.config import ReportConfig
+from demaddpg.tools.research.probe import Probe
 from demaddpg.training.config import PRESETS, TrainConfig
 
 
@@ -157,31 +155,12 @@ def bench(
     ],
 ) -> None:
     """Throughput benchmarks."""
-    if isinstance(what, EnvBench):
-        try:
-            run_env_bench(what)
-        except ValueError as error:
-            raise SystemExit(f"error: {error}")
-    elif isinstance(what, UpdatesBench):
-        try:
-            rows, parts = bench_updates(what)
-        except ValueError as error:
-            raise SystemExit(f"error: {error}")
-        print_table(rows)
-        if parts:
-            print("\nparts of a phase, each jitted alone:")
-            print_table(parts)
-    elif isinstance(what, ReplayBench):
-        print_table(bench_replay(what))
-    elif isinstance(what, TrainBench):
-        try:
-            rows = bench_train(what)
-        except ValueError as error:
-            raise SystemExit(f"error: {error}")
-        if what.json:
-            print(json.dumps(rows))
-        else:
-            print_table(rows)
+    from demaddpg.tools.bench.command import run_bench
+
+    try:
+        run_bench(what)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
 
 
 def demo(
@@ -262,8 +241,8 @@ def learned_policy_of_run(run_dir: str, seed_index: int = 0):
 
 
 def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index: int = 0) -> None:
-    """Why a DE-MADDPG run's guards do (not) protect: critic calibration against Monte-Carlo returns,
-    whether Q_g ranks greedy's blocking above noop, actor-gradient sizes, and how controllable the
+    """Why a run's guards do (not) protect: critic calibration against Monte-Carlo returns, whether the
+    team critic Q_g ranks greedy's blocking above noop, actor-gradient sizes, and how controllable the
     threat is under each occlusion rule. Writes diagnosis.json into the run directory.
 
     Args:
@@ -271,7 +250,7 @@ def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index
         episodes: Evaluation episodes the diagnosis is computed on.
         seed_index: Which of the run's seeds (0-based).
     """
-    from demaddpg.tools.diagnose import diagnose_run, format_diagnosis
+    from demaddpg.tools.research.diagnose import diagnose_run, format_diagnosis
 
     try:
         print(format_diagnosis(diagnose_run(run_dir, episodes=episodes, seed_index=seed_index)))
@@ -279,23 +258,10 @@ def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index
         raise SystemExit(f"error: {error}")
 
 
-def fidelity(config: Annotated[Fidelity, tyro.conf.arg(name="")] = Fidelity()) -> None:
-    """Train (or resume) the grid scenes x options x algorithms and report learned guards beside noop and greedy.
-
-    Writes fidelity.md and one learning-curve PNG per scene into --report.
-    """
-    from demaddpg.tools.fidelity import fidelity as run_fidelity
-
-    try:
-        print(run_fidelity(config))
-    except ValueError as error:
-        raise SystemExit(f"error: {error}")
-
-
 def probe(config: Annotated[Probe, tyro.conf.arg(name="")] = Probe()) -> None:
     """Can a network of the global critic's shape learn how much the guards block? Supervised regression of
     T0 − T from the joint observation on states of random goal actions, scored on held-out states."""
-    from demaddpg.tools.probe import format_probe, run_probe
+    from demaddpg.tools.research.probe import format_probe, run_probe
 
     try:
         print(format_probe(run_probe(config)))
@@ -331,12 +297,13 @@ def params(config: Annotated[Params, tyro.conf.arg(name="")]) -> None:
 
 def sweep(options: Annotated[SweepOptions, tyro.conf.arg(name="")] = SweepOptions()) -> None:
     """Train a preset's grid (algorithms x scenarios x seeds) restart-safe on local worker processes or a Ray
-    cluster (--backend ray), list the presets (--list), or show a sweep's progress (--status DIR).
+    cluster (--backend ray), list the presets (--list), show a sweep's progress (--status DIR), or write the
+    fidelity summary of a grid evaluated against the baselines (--summary DIR).
 
     Every unit is an ordinary run directory under DIR/cells/<scenario>/<variant>/; a rerun skips the
     finished ones and resumes the interrupted ones; the exit status is 1 if a unit failed.
     """
-    from demaddpg.tools.sweep import sweep_main
+    from demaddpg.tools.experiments.driver import sweep_main
 
     try:
         code = sweep_main(options)
@@ -357,7 +324,6 @@ def main(args: list[str] | None = None) -> None:
             "demo": demo,
             "render": render,
             "diagnose": diagnose,
-            "fidelity": fidelity,
             "probe": probe,
             "sweep": sweep,
             "report": report,

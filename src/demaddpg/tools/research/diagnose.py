@@ -11,9 +11,9 @@ steps:
     reset) so the neglected tail γ^(horizon − t) of every reported return is small
     (γ = 0.95, horizon 85: < 0.05 of the value). Baselines: each agent's critic Q_i,1 against
     the return of its entangled reward r_i = α r_g + (1 − α) r_l,i;
-(b) ranking (de_maddpg only): Q_g,1 of the greedy policy's joint action, of noop's (zeros) and
-    of the learned policy's on the same states, beside the true residual threat one step after
-    each (the same env key), and how ΔQ(greedy − noop) tracks the true reward difference;
+(b) ranking (algorithms with a team critic): Q_g,1 of the greedy policy's joint action, of noop's
+    (zeros) and of the learned policy's on the same states, beside the true residual threat one step
+    after each (the same env key), and how ΔQ(greedy − noop) tracks the true reward difference;
 (c) action-gradients at a = π(s), per guard i and state: |∇_{a_i} Q_g,1| and |∇_{a_i} Q_l,i|, their
     ratio and cosine (baselines: |∇_{a_i} Q_i,1| only);
 (d) controllability of the threat at the state each transition reached: how often any threat
@@ -21,8 +21,10 @@ steps:
     fixed) changes the residual threat T at all, with the mean best drop of T, under both
     occlusion rules.
 
-Everything is one jitted program (vmap over episodes, `lax.scan` over steps); the summary is
-numpy. Shape legend: E episodes, H horizon steps, N guards, A action size.
+Which critics an algorithm has, and which reward each learns, comes from its own module
+(`state_critics` and `CRITIC_REWARDS`, see `demaddpg.algos`): a team critic named `global`
+and one per-agent critic. Everything is one jitted program (vmap over episodes, `lax.scan` over
+steps); the summary is numpy. Shape legend: E episodes, H horizon steps, N guards, A action size.
 """
 
 from __future__ import annotations
@@ -35,12 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from demaddpg.algos import baselines
-from demaddpg.algos.common import AlgoSpec, apply_per_agent, central_inputs, first_twin, local_inputs, policy_actions
-from demaddpg.algos.de_maddpg import apply_local
-from demaddpg.algos.networks import critic_apply
+from demaddpg.algos import algorithm
+from demaddpg.algos.common import AlgoSpec, policy_actions
 from demaddpg.envs import threat
-from demaddpg.envs.heuristics import _shared_params, greedy_actions
+from demaddpg.envs.heuristics import greedy_actions, shared_params
 from demaddpg.envs.physics import safe_norm
 from demaddpg.training import rundir, streams
 from demaddpg.training.config import make_env
@@ -55,6 +55,8 @@ RADII = (0.05, 0.15)
 DIRECTIONS = 8
 JOINT_ACTIONS = ("learned", "greedy", "noop")
 CHANGE_TOL = 1e-6
+TEAM_CRITIC = "global"
+"""The name under which an algorithm's `state_critics` returns its team critic Q_g,1, if it has one."""
 
 
 # -- the jitted rollouts -------------------------------------------------------------------------
@@ -72,21 +74,31 @@ def episode_keys(key: jax.Array, episodes: int, horizon: int) -> tuple[jax.Array
     return reset_keys, jax.vmap(lambda k: jax.random.split(k, horizon))(step_keys)
 
 
-def _is_de_maddpg(spec: AlgoSpec) -> bool:
-    return spec.algo == "de_maddpg"
+def critic_rewards(spec: AlgoSpec) -> dict[str, str]:
+    """{critic name: the reward it learns} of the spec's algorithm (its module's `CRITIC_REWARDS`)."""
+    return algorithm(spec.algo).CRITIC_REWARDS
+
+
+def has_team_critic(spec: AlgoSpec) -> bool:
+    return TEAM_CRITIC in critic_rewards(spec)
+
+
+def agent_critic(spec: AlgoSpec) -> str:
+    """The name of the algorithm's per-agent critic: the one that is not the team critic."""
+    names = [name for name in critic_rewards(spec) if name != TEAM_CRITIC]
+    if len(names) != 1:
+        raise ValueError(f"diagnosis reads one per-agent critic; {spec.algo} has {names}")
+    return names[0]
 
 
 def team_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
-    """Q_g,1(s, a) of one state (de_maddpg). obs: [N, O], actions: [N, A], goal: [G] -> []."""
-    return critic_apply(spec.global_critic_model, first_twin(learner.global_critic), central_inputs(spec, obs, actions, goal))
+    """Q_g,1(s, a) of one state (algorithms with a team critic). obs: [N, O], actions: [N, A], goal: [G] -> []."""
+    return algorithm(spec.algo).state_critics(spec, learner, obs, actions, goal)[TEAM_CRITIC]
 
 
 def agent_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
-    """Per-agent critics of one state -> [N]: Q_l,i(o_i, a_i) (de_maddpg) or Q_i,1 (baselines)."""
-    if _is_de_maddpg(spec):
-        return apply_local(spec, learner.local_critics, local_inputs(spec, obs[None], actions[None], goal[None]))[:, 0]
-    x = baselines.critic_inputs(spec, obs[None], actions[None], goal[None])
-    return apply_per_agent(spec, learner.critics, x)[:, 0, 0]
+    """The per-agent critic of one state -> [N]: Q_l,i(o_i, a_i) (de_maddpg) or Q_i,1 (baselines)."""
+    return algorithm(spec.algo).state_critics(spec, learner, obs, actions, goal)[agent_critic(spec)]
 
 
 def own_action_gradients(fn, actions: jax.Array) -> jax.Array:
@@ -130,15 +142,15 @@ def collect(trainer, learner, key: jax.Array, episodes: int, horizon: int = HORI
 
     Step t of episode e acts in `obs[e, t]` / `states[e, t]` with a = π(s) and reaches the
     state whose rewards are `r_global`, `r_local`, `r_total` [N] and whose controllability (d)
-    is reported; `terminated[e, t]` ends the episode's returns there. `q` [3] (de_maddpg) holds
+    is reported; `terminated[e, t]` ends the episode's returns there. `q` [3] (team critic) holds
     Q_g,1 of the JOINT_ACTIONS and `T_next` [3] the true residual threat one step after each;
     `q_agent` [N] the per-agent critics at π(s); `grad_team`, `grad_agent`, `cos` [N] the
     action-gradient norms and their cosine.
     """
     spec, config = trainer.spec, trainer.config
     env = make_env(config)
-    p = _shared_params(env)  # the greedy policy's and the threat's constants, equal over scenarios
-    de = _is_de_maddpg(spec)
+    p = shared_params(env)  # the greedy policy's and the threat's constants, equal over scenarios
+    team = has_team_critic(spec)
     reset_keys, step_keys = episode_keys(key, episodes, horizon)
 
     def episode(reset_key, keys):
@@ -153,7 +165,7 @@ def collect(trainer, learner, key: jax.Array, episodes: int, horizon: int = HORI
                        terminated=done.terminated, q_agent=agent_q(spec, learner, obs, a, goal))
             g_agent = own_action_gradients(lambda b: agent_q(spec, learner, obs, b, goal), a)
             out["grad_agent"] = safe_norm(g_agent)
-            if de:
+            if team:
                 others = (greedy_actions(p, state), jnp.zeros_like(a))
                 t_next = [info["residual_threat"]] + [env.step(k, state, b)[4]["residual_threat"] for b in others]
                 out["T_next"] = jnp.stack(t_next)
@@ -225,29 +237,26 @@ def _calibration(q: np.ndarray, g: np.ndarray) -> dict:
 
 def summarise(arrays: dict, spec: AlgoSpec, gamma: float, max_steps: int) -> dict:
     """The report of `collect`'s arrays over the live states of the first `max_steps` steps."""
-    de = _is_de_maddpg(spec)
+    team = has_team_critic(spec)
     live = live_steps(arrays["terminated"], max_steps)  # [E, T]
     cut = lambda x: np.asarray(x)[:, :max_steps]
     n = arrays["q_agent"].shape[-1]
     res: dict = {"states": int(live.sum())}
 
-    # (a) calibration
-    if de:
-        g_global = cut(discounted_returns(arrays["r_global"], arrays["terminated"], gamma))
-        g_local = cut(discounted_returns(arrays["r_local"], arrays["terminated"], gamma))
-        q_global, q_local = cut(arrays["q"])[..., 0], cut(arrays["q_agent"])
-        local = _calibration(q_local[live], g_local[live])
-        local["per_agent_pearson"] = [pearson(q_local[live][:, i], g_local[live][:, i]) for i in range(n)]
-        res["calibration"] = {"global": _calibration(q_global[live], g_global[live]), "local": local}
-    else:
-        g_total = cut(discounted_returns(arrays["r_total"], arrays["terminated"], gamma))
-        q_agent = cut(arrays["q_agent"])
-        agent = _calibration(q_agent[live], g_total[live])
-        agent["per_agent_pearson"] = [pearson(q_agent[live][:, i], g_total[live][:, i]) for i in range(n)]
-        res["calibration"] = {"agent": agent}
+    # (a) calibration: each critic against the discounted return of the reward it learns
+    calibration = {}
+    for name, reward in critic_rewards(spec).items():
+        g = cut(discounted_returns(arrays[f"r_{reward}"], arrays["terminated"], gamma))
+        if name == TEAM_CRITIC:
+            calibration[name] = _calibration(cut(arrays["q"])[..., 0][live], g[live])
+        else:
+            q = cut(arrays["q_agent"])
+            calibration[name] = _calibration(q[live], g[live])
+            calibration[name]["per_agent_pearson"] = [pearson(q[live][:, i], g[live][:, i]) for i in range(n)]
+    res["calibration"] = calibration
 
     # (b) ranking of protection by Q_g
-    if de:
+    if team:
         q, t_next = cut(arrays["q"])[live], cut(arrays["T_next"])[live]  # [M, 3]
         ranking = {name: dict(mean_Qg=_mean(q[:, j]), mean_next_T=_mean(t_next[:, j]))
                    for j, name in enumerate(JOINT_ACTIONS)}
@@ -266,7 +275,7 @@ def summarise(arrays: dict, spec: AlgoSpec, gamma: float, max_steps: int) -> dic
     # (c) action-gradients
     g_agent = cut(arrays["grad_agent"])[live]  # [M, N]
     t0_live = cut(arrays["T0"])[live]  # [M]
-    if de:
+    if team:
         g_team = cut(arrays["grad_team"])[live]
         ratio = g_team / np.maximum(g_agent, 1e-12)
         threatened = np.broadcast_to((t0_live > 0)[:, None], ratio.shape)

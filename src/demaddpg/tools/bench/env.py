@@ -1,4 +1,4 @@
-"""Environment throughput, `demaddpg bench env` (the learners' benchmarks are in `bench_updates`).
+"""Environment throughput, `demaddpg bench env` (the learners' benchmarks are in `bench.updates`).
 
 Times a jitted `lax.scan` rollout of E parallel environments (auto-reset, uniform random
 actions drawn inside the scan) per scenario, compile time measured and printed apart, and the

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from demaddpg.tools.sweep import SINGLE_THREAD_XLA_FLAGS
+from demaddpg.tools.experiments.backends import SINGLE_THREAD_XLA_FLAGS
 from demaddpg.training.config import variant_config
 from demaddpg.training.loop import make_trainer
 

@@ -1,0 +1,128 @@
+"""A sweep's plan: the units of a preset's grid, and DIR/sweep.json that records them.
+
+A rerun must plan exactly the units that sweep.json holds (same ids, run directories and
+configs), so that it resumes the sweep instead of mixing two grids in one directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+from demaddpg.envs import SCENARIOS
+from demaddpg.tools.command_line import command_line
+from demaddpg.tools.experiments.options import SweepOptions
+from demaddpg.tools.experiments.presets import PRESETS, SweepPreset
+from demaddpg.tools.experiments.units import CELLS, PLAN, Layout, Unit, read_json
+from demaddpg.training import rundir
+
+def get_preset(preset: SweepPreset | str) -> SweepPreset:
+    """The preset itself, or the one of PRESETS with that name (ValueError naming the valid ones)."""
+    if isinstance(preset, SweepPreset):
+        return preset
+    if preset not in PRESETS:
+        raise ValueError(f"unknown sweep preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+    return PRESETS[preset]
+
+
+def check_request(preset: SweepPreset, episodes: int | None, seeds: int | None, scenarios: tuple[str, ...],
+                  variants: tuple[str, ...], layout: Layout, max_chunks: int | None) -> None:
+    """ValueError, naming the valid choices, for options no unit could run with."""
+    valid = SCENARIOS + tuple(scene.name for scene in preset.scenes)
+    for name in scenarios:
+        if name not in valid:
+            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(valid)}")
+    names = [v.name for v in preset.variants]
+    for name in variants:
+        if name not in names:
+            raise ValueError(f"preset {preset.name!r} has no variant {name!r}; its variants: {', '.join(names)}")
+    for label, value in (("episodes", episodes), ("seeds", seeds), ("workers", layout.workers),
+                         ("max_chunks", max_chunks)):
+        if value is not None and value < 1:
+            raise ValueError(f"{label} must be >= 1, got {value}")
+
+
+def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None = None, episodes: int | None = None,
+               scenarios: tuple[str, ...] = (), variants: tuple[str, ...] = ()) -> list[Unit]:
+    """The sweep's units, cell by cell (scenario-major, variants in the preset's order), seeds within a cell."""
+    seeds = preset.seeds if seeds is None else seeds
+    if episodes is not None:
+        preset = dataclasses.replace(preset, episodes=episodes)
+    sweep_dir = os.path.abspath(out)
+    units = []
+    for scenario in preset.cell_scenarios(tuple(scenarios)):
+        for variant in preset.variants:
+            if variants and variant.name not in variants:
+                continue
+            config = preset.cell_config(scenario, variant)
+            evals = tuple(scenario.split("+")) if preset.multi_scenario else \
+                (config.scenario,) if preset.evaluate_baselines else ()
+            groups = ([(f"vmap{seeds}", {"seed": 0, "seeds": seeds})] if layout.vmap_seeds
+                      else [(f"seed{k}", {"seed": k, "seeds": 1}) for k in range(seeds)])
+            for group, seeding in groups:
+                unit_id = f"{scenario}/{variant.name}/{group}"
+                units.append(Unit(unit_id, scenario, variant.name, dataclasses.replace(config, **seeding),
+                                  os.path.join(sweep_dir, CELLS, scenario, variant.name, group), sweep_dir, evals,
+                                  config.final_eval_episodes if evals else 0, preset.evaluate_baselines))
+    return units
+
+
+def command_of(preset: SweepPreset, out: str, layout: Layout, episodes: int | None, seeds: int | None,
+               scenarios: tuple[str, ...], variants: tuple[str, ...]) -> str:
+    """The command line that reruns (finishes) this sweep."""
+    where = {"vmap_seeds": True} if layout.vmap_seeds else {"workers": layout.worker_count()}
+    options = SweepOptions(preset=preset.name, out=out, episodes=episodes, seeds=seeds, scenarios=tuple(scenarios),
+                           variants=tuple(variants), **where)
+    return command_line("demaddpg sweep", options, SweepOptions())
+
+
+def unit_json(unit: Unit) -> dict:
+    """The unit as sweep.json records it (its run directory relative to the sweep directory)."""
+    return {"id": unit.id, "scenario": unit.scenario, "variant": unit.variant,
+            "path": os.path.relpath(unit.run_dir, unit.sweep_dir), "config": dataclasses.asdict(unit.config),
+            "eval_scenarios": list(unit.eval_scenarios), "eval_episodes": unit.eval_episodes,
+            "eval_baselines": unit.eval_baselines}
+
+
+def write_or_check_plan(out: str, preset: SweepPreset, layout: Layout, units: list[Unit], command: str) -> None:
+    """Write DIR/sweep.json, or check that the one there plans exactly these units (ValueError if not)."""
+    plan = {"preset": preset.name, "description": preset.description, "layout": layout.name, "command": command,
+            "units": [unit_json(u) for u in units]}
+    if not os.path.isfile(os.path.join(out, PLAN)):
+        os.makedirs(out, exist_ok=True)
+        rundir.atomic_write(os.path.join(out, PLAN), json.dumps(plan, indent=2))
+        return
+    # Compared as parsed configs, as train_in compares a run's: an option added to TrainConfig since the
+    # sweep began reads back as its default.
+    saved, saved_units = load_units(out)
+    if saved_units != units:
+        raise ValueError(f"{out} holds another sweep (preset {saved['preset']!r}, {len(saved['units'])} units, "
+                         f"{saved['layout']} layout); finish it with `{saved['command']}` or choose another --out")
+
+
+def load_units(out: str) -> tuple[dict, list[Unit]]:
+    """(sweep.json, its units) of the sweep directory `out` (ValueError if it is not one)."""
+    plan = read_json(os.path.join(out, PLAN))
+    if plan is None:
+        raise ValueError(f"{out} is not a sweep directory: it has no {PLAN}")
+    sweep_dir = os.path.abspath(out)
+    # A plan written before `eval_baselines` existed evaluates without the baselines.
+    units = [Unit(u["id"], u["scenario"], u["variant"], rundir.config_from_json(json.dumps(u["config"])),
+                  os.path.join(sweep_dir, u["path"]), sweep_dir, tuple(u["eval_scenarios"]), u["eval_episodes"],
+                  u.get("eval_baselines", False))
+             for u in plan["units"]]
+    return plan, units
+
+
+def cell_run_dirs(out: str) -> dict[tuple[str, str], list[str]]:
+    """{(scenario, variant): the cell's run directories} of a sweep (one per seed in the workers layout,
+    one with every seed vmapped otherwise): what a report pools over seeds."""
+    cells: dict[tuple[str, str], list[str]] = {}
+    for unit in load_units(out)[1]:
+        cells.setdefault((unit.scenario, unit.variant), []).append(unit.run_dir)
+    return cells
+
+
+__all__ = ["cell_run_dirs", "check_request", "command_of", "get_preset", "load_units", "plan_units", "unit_json",
+           "write_or_check_plan"]

@@ -1,0 +1,216 @@
+"""Every experiment grid of `demaddpg sweep` (SPEC §3): the paper's experiments, the scenes at the
+paper's budget, the fidelity grid (scenes × named options × algorithms, judged against the
+scripted baselines) and seconds-long smoke grids.
+
+A preset is a typed Python object (`SweepPreset`): which algorithm variants, which scenarios (or
+named scenes: a scenario with environment options), how many seeds and episodes, and the
+`TrainConfig` every cell starts from. Single-scenario presets make one cell per scenario ×
+variant; multi-scenario presets make one cell per variant trained on all their scenarios at once
+(one drawn per episode) and evaluated on each of them. A preset that evaluates against the
+baselines has every finished cell evaluated with `evaluate --baselines` (noop, random and greedy
+on the very episodes the learned policy plays), which `demaddpg sweep --summary` tabulates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from demaddpg.envs import SCENARIOS
+from demaddpg.training.config import PRESETS as TRAIN_PRESETS
+from demaddpg.training.config import TrainConfig
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One column of the paper's tables: an algorithm with its flags (or any other TrainConfig fields)."""
+
+    name: str
+    """Directory name and table column, e.g. `de_maddpg+td3+per`."""
+    overrides: tuple[tuple[str, object], ...]
+    """(TrainConfig field, value) pairs this variant sets on top of the preset's base config."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A column that is not a plain scenario: a scenario with environment options, under its own name."""
+
+    name: str
+    """Directory name and column, e.g. `random_landmarks_reference`."""
+    overrides: tuple[tuple[str, object], ...]
+    """(TrainConfig field, value) pairs of the scene: its `scenario` and environment options (`env_overrides`, ...)."""
+
+
+def algorithm(algo: str, td3: bool = False, per: bool = False, uvfa: bool = False) -> Variant:
+    """The variant of `algo` with the given flags, named as in the paper's tables (`TrainConfig.algo_label`)."""
+    label = TrainConfig(algo=algo, td3=td3, per=per, uvfa=uvfa).algo_label
+    return Variant(label, (("algo", algo), ("td3", td3), ("per", per), ("uvfa", uvfa)))
+
+
+@dataclass(frozen=True)
+class SweepPreset:
+    """A grid of training runs: variants × scenarios (or variants on a scenario mix) × seeds."""
+
+    name: str
+    """Name given to `demaddpg sweep --preset`."""
+    description: str
+    """One line for `demaddpg sweep --list`: what the grid reproduces."""
+    variants: tuple[Variant, ...]
+    """The algorithm variants (table columns)."""
+    scenarios: tuple[str, ...]
+    """Scenarios or the names of `scenes`: one cell each, or with `multi_scenario` the mix every cell trains on and
+    is evaluated on."""
+    multi_scenario: bool = False
+    """Train each variant on all `scenarios` at once (TrainConfig.scenarios) and evaluate it on each one."""
+    seeds: int = 8
+    """Seeds per cell."""
+    episodes: int | None = None
+    """Training episodes per seed; None: TrainConfig's defaults (20 000, 10 000 on pie_in_the_face alone)."""
+    base: TrainConfig = field(default_factory=TrainConfig)
+    """Every other option of every cell."""
+    scenes: tuple[Scene, ...] = ()
+    """Named scenes that `scenarios` (or `--scenarios`) may name beside the plain scenarios (single-scenario presets)."""
+    evaluate_baselines: bool = False
+    """Evaluate every finished cell on its scenario with the scripted baselines on the same episodes
+    (`evaluate --baselines`, final_eval_episodes episodes)."""
+
+    def cell_scenarios(self, scenarios: tuple[str, ...] = ()) -> list[str]:
+        """The cells' scenario labels: each scenario, or the one `a+b+...` mix (`scenarios` overrides the preset's)."""
+        names = tuple(scenarios) or self.scenarios
+        return ["+".join(names)] if self.multi_scenario else list(names)
+
+    def cell_config(self, scenario: str, variant: Variant) -> TrainConfig:
+        """The TrainConfig of the cell `scenario` (a label of `cell_scenarios`) × `variant`, before seeds."""
+        where = {"scenario": scenario.split("+")[0], "scenarios": scenario.replace("+", ",")} if self.multi_scenario \
+            else {"scenario": scenario, "scenarios": "", **dict(self.scene(scenario).overrides)}
+        config = dataclasses.replace(self.base, **where, **dict(variant.overrides), progress=False)
+        return config if self.episodes is None else dataclasses.replace(config, episodes=self.episodes)
+
+    def scene(self, name: str) -> Scene:
+        """The scene called `name`: one of `scenes`, else the plain scenario of that name."""
+        return next((s for s in self.scenes if s.name == name), Scene(name, ()))
+
+
+PAPER_BASE = dataclasses.replace(TRAIN_PRESETS["paper"], progress=False)
+"""SPEC §2's protocol (train's `paper` preset): 1 000 final-evaluation episodes per seed."""
+
+SMOKE_BASE = TrainConfig(
+    episodes=8, num_envs=2, batch_size=32, hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4,
+    learning_starts=50, buffer_size=150, progress=False,
+)
+"""Seconds per cell: two chunks of 4 episodes (so a unit can be interrupted and resumed), tiny networks."""
+
+PAPER_SINGLE_VARIANTS = (
+    algorithm("de_maddpg", td3=True, per=True), algorithm("de_maddpg", td3=True), algorithm("de_maddpg", per=True),
+    algorithm("de_maddpg"), algorithm("maddpg"), algorithm("ddpg"),
+)
+"""Tables I-II's columns: DE-MADDPG (TD3+PER), (TD3), (PER), plain, MADDPG, DDPG."""
+PAPER_MULTI_VARIANTS = (
+    algorithm("de_maddpg", td3=True, per=True, uvfa=True), algorithm("de_maddpg", td3=True, uvfa=True),
+    algorithm("de_maddpg", per=True, uvfa=True), algorithm("de_maddpg", uvfa=True), algorithm("maddpg", uvfa=True),
+    algorithm("ddpg", uvfa=True),
+)
+"""Tables III-IV's columns: DE-MAUPG (TD3+PER), (TD3), (PER), plain, MAUPG (maddpg+uvfa), UVFA (ddpg+uvfa)."""
+
+PROTECT = Variant("protect", tuple(
+    (name, getattr(TRAIN_PRESETS["protect"], name))
+    for name in ("algo", "td3", "per", "uvfa", "global_n_step", "clip_local_targets")))
+"""train's `protect` preset as a variant: DE-MADDPG (TD3+PER), n-step (n = 5) global targets, clipped local targets."""
+
+FIDELITY_SCENES = (
+    Scene("random_landmarks_reference", (("scenario", "random_landmarks"), ("env_overrides", {"layout": "reference"}))),
+)
+"""Random Landmarks' reference scene: the authors' actual setting (its fixed layout)."""
+FIDELITY_SCENARIOS = ("shopping_mall", "random_landmarks", "random_landmarks_reference")
+"""The fidelity grid's columns: Shopping Mall, Random Landmarks, and Random Landmarks' reference scene."""
+FIDELITY_ALGOS = {variant.name: variant for variant in (
+    algorithm("de_maddpg", td3=True, per=True), algorithm("maddpg"), algorithm("ddpg"))}
+"""The fidelity grid's algorithms: DE-MADDPG (TD3+PER), MADDPG and DDPG."""
+FIDELITY_OPTIONS: dict[str, dict] = {
+    "paper": {},
+    "interval": {"schedule": "interval"},
+    "noise-0.3": {"exploration_noise": 0.3},
+    "ou-noise": {"exploration": "ou", "exploration_noise": 0.2},
+    "body-occlusion": {"occlusion": "body"},
+    "global-weight-5": {"global_weight": 5.0},
+    "value-scale": {"critic_balance": "value-scale"},
+    "grad-norm": {"critic_balance": "grad-norm"},
+    "n-step-3": {"global_n_step": 3},
+    "n-step-5": {"global_n_step": 5},
+    "n-step-10": {"global_n_step": 10},
+    "guided-0.25": {"guided_fraction": 0.25},
+    "repeat-5": {"action_repeat": 5},
+    "repeat-5-gamma-0.77": {"action_repeat": 5, "gamma": 0.774},
+    "repeat-3": {"action_repeat": 3},
+    "goal-actions": {"action_space": "goal"},
+    "goal-actions-n-step-5": {"action_space": "goal", "global_n_step": 5},
+    "clip-local-targets": {"clip_local_targets": True},
+    "n-step-5-clip-local-targets": {"global_n_step": 5, "clip_local_targets": True},
+    "entity-critic": {"global_critic": "entity"},
+}
+"""Named options tried against the paper's reading (`paper`); the critic-balance ones apply to de_maddpg only.
+`body-occlusion` is the documented env option (a guard's disc, not its centre, blocks a line of sight): it changes
+the task, so its rows are the body rule's task, with noop and greedy evaluated under the same rule. The `repeat-k`
+options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
+others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time.
+`goal-actions` makes an action a place to stand relative to the VIP, steered to by a fixed controller (`--action-space goal`)."""
+DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step", "clip_local_targets", "global_critic")
+"""Options of DE-MADDPG's two critics: the grid has no cell of them with another algorithm."""
+FIDELITY_BASE = TrainConfig(
+    episodes=3000, batch_size=2048, hidden=(64, 64), learning_starts=10_000, eval_every=200, eval_episodes=100,
+    final_eval_episodes=500, progress=False,
+)
+"""Every fidelity cell: 3 000 episodes, learning from 10 000 random transitions on (the paper-scale default of
+51 200 is a sixth of such a run), a learning-curve point every 200 episodes (100 evaluation episodes), and
+500 final evaluation episodes per seed, the same keys for every cell of a scene."""
+
+
+def fidelity_variant(option: str, algo: str) -> Variant | None:
+    """The variant `<option>/<algo>` of the fidelity grid, or None where the option does not apply to the algorithm."""
+    overrides = FIDELITY_OPTIONS[option]
+    variant = FIDELITY_ALGOS[algo]
+    if dict(variant.overrides)["algo"] != "de_maddpg" and any(name in overrides for name in DE_MADDPG_ONLY):
+        return None
+    warm_up = max(FIDELITY_BASE.batch_size, FIDELITY_BASE.learning_starts // overrides.get("action_repeat", 1))
+    return Variant(f"{option}/{algo}", variant.overrides + tuple(overrides.items()) + (("learning_starts", warm_up),))
+
+
+def fidelity_preset(name: str, description: str, options: tuple[str, ...]) -> SweepPreset:
+    """The fidelity grid of `options` × FIDELITY_ALGOS (where they apply) on FIDELITY_SCENARIOS, 2 seeds per cell."""
+    variants = tuple(v for option in options for algo in FIDELITY_ALGOS if (v := fidelity_variant(option, algo)))
+    return SweepPreset(name, description, variants, FIDELITY_SCENARIOS, seeds=2, base=FIDELITY_BASE,
+                       scenes=FIDELITY_SCENES, evaluate_baselines=True)
+
+
+PRESETS: dict[str, SweepPreset] = {
+    preset.name: preset for preset in (
+        SweepPreset("paper-single", "the paper's Tables I-II: each variant trained on each scenario, 8 seeds, "
+                    "20 000 episodes (10 000 on pie_in_the_face)", PAPER_SINGLE_VARIANTS, SCENARIOS, base=PAPER_BASE),
+        SweepPreset("paper-multi", "the paper's Tables III-IV: each variant trained on all four scenarios at once "
+                    "(UVFA critics), 8 seeds, 20 000 episodes, evaluated on each scenario", PAPER_MULTI_VARIANTS,
+                    SCENARIOS, multi_scenario=True, base=PAPER_BASE),
+        SweepPreset("scenes-protect-maddpg", "the protect preset and MADDPG on Pie-in-the-Face and Street, 4 seeds, "
+                    "the paper's budget (Tables I-II's empty columns, issue 19)", (PROTECT, algorithm("maddpg")),
+                    ("pie_in_the_face", "street"), seeds=4, base=PAPER_BASE),
+        SweepPreset("scenes-paper", "the paper's DE-MADDPG (TD3+PER) and DDPG on Pie-in-the-Face and Street, 2 seeds, "
+                    "the paper's budget", (algorithm("de_maddpg", td3=True, per=True), algorithm("ddpg")),
+                    ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE),
+        fidelity_preset("fidelity", "do learned guards protect? DE-MADDPG (TD3+PER), MADDPG and DDPG on Shopping Mall, "
+                        "Random Landmarks and its reference scene, 2 seeds, 3 000 episodes, each cell evaluated beside "
+                        "noop, random and greedy on the same episodes", ("paper",)),
+        fidelity_preset("fidelity-options", "the fidelity grid with every named option (variants <option>/<algo>, "
+                        "where the option applies; narrow it with --variants)", tuple(FIDELITY_OPTIONS)),
+        SweepPreset("smoke", "seconds: DE-MADDPG (TD3+PER) and MADDPG on shopping_mall, 2 seeds, 8 episodes, "
+                    "tiny networks", (algorithm("de_maddpg", td3=True, per=True), algorithm("maddpg")),
+                    ("shopping_mall",), seeds=2, base=SMOKE_BASE),
+        SweepPreset("smoke-multi", "seconds: DE-MAUPG and MAUPG trained on shopping_mall + street at once, "
+                    "evaluated on each, 2 seeds, 8 episodes, tiny networks",
+                    (algorithm("de_maddpg", uvfa=True), algorithm("maddpg", uvfa=True)), ("shopping_mall", "street"),
+                    multi_scenario=True, seeds=2, base=SMOKE_BASE),
+    )
+}
+"""The presets `demaddpg sweep --preset` knows (`--list` shows them)."""
+
+
+__all__ = ["FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
+           "Variant", "algorithm", "fidelity_preset", "fidelity_variant"]

@@ -1,0 +1,84 @@
+"""The report itself: report.md, report.json and tables.tex from the groups, tables, figures and sections."""
+
+from __future__ import annotations
+
+import json
+import os
+
+from demaddpg.stats import rliable_modules
+from demaddpg.tools.report.aggregates import rliable_markdown, rliable_section
+from demaddpg.tools.report.config import ReportConfig, command_of, parse_formats, parse_pairs
+from demaddpg.tools.report.figures import write_figures
+from demaddpg.tools.report.paired import baseline_rows, baselines_markdown, paired_markdown, paired_rows
+from demaddpg.tools.report.runs import Group, collect
+from demaddpg.tools.report.tables import (
+    Table, build_tables, md_table, paper_order, read_paper_tables, table_json, table_markdown, tables_tex,
+)
+from demaddpg.training import rundir
+
+def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
+                    baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict]) -> str:
+    """report.md: the tables, the figures (linked), the paired comparisons with the scripted baselines
+    and between experiments, rliable's section, the runs read and the notes."""
+    source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
+    lines = [f"# Results: {config.runs}", "",
+             f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
+             f"directories in {len(groups)} experiments (runs that differ only in seed(s) pooled).", "",
+             "## Tables (the paper's layout, our numbers beside the paper's)", ""]
+    for table in tables:
+        lines += table_markdown(table, config.rows)
+    lines += ["## Learning curves", "", f"From metrics.csv ({source}); band = 95% CI over seeds.", ""]
+    lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["curves"]] + [""]
+    lines += ["## Stability: one seed per algorithm", "",
+              f"Seed #{config.stability_seed} of each algorithm's global-return curve (the paper's stability figure "
+              "shows Shopping Mall).", ""]
+    lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["stability"]] + [""]
+    lines += baselines_markdown(baselines)
+    lines += paired_markdown(paired)
+    if section is not None:
+        lines += rliable_markdown(section, tables, config.rows)
+    lines += ["## Runs", ""] + md_table(
+        ["experiment", "trained on", "seeds", "run directories"],
+        [[g.label, g.task, str(sum(r.config.seeds for r in g.runs)),
+          ", ".join(os.path.relpath(r.path, config.runs) for r in g.runs)] for g in groups]) + [""]
+    return "\n".join(lines + [f"Note: {n}" for n in notes]) + "\n"
+
+
+def write_report(config: ReportConfig) -> dict:
+    """Write report.md, report.json, the figures (and tables.tex) into the output directory; returns report.json's content."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    formats = parse_formats(config.format)
+    pairs = parse_pairs(config.improvement)
+    if config.rliable:
+        try:
+            rliable_modules()  # fail before any work when it is missing
+        except ValueError as error:
+            raise ValueError(f"{error} (or pass --no-rliable to leave that section out)") from error
+    paper = read_paper_tables(config.paper_tables)
+    groups, notes = collect(config)
+    by_row, by_column = paper_order(paper, 2), paper_order(paper, 1)
+    groups.sort(key=lambda g: (g.multi, by_column((g.task, g.config.scenario_list[0])), by_row((g.label, g.variant))))
+    out = config.out if config.out is not None else os.path.join(config.runs, "report")
+    os.makedirs(out, exist_ok=True)
+    tables = build_tables(groups, paper)
+    figures = write_figures(groups, out, config)
+    section = None
+    if config.rliable:
+        section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
+                   "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
+    baselines, paired = baseline_rows(groups), paired_rows(groups)
+    rundir.atomic_write(os.path.join(out, "report.md"),
+                        report_markdown(config, groups, tables, figures, baselines, section, notes, paired))
+    if "tex" in formats:
+        rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
+    result = {"runs": config.runs, "out": out, "tables": [table_json(t) for t in tables],
+              "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
+              "baselines": baselines, "paired": paired, "rliable": section, "notes": notes,
+              "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
+    rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))
+    return result
+
+
+__all__ = ["report_markdown", "write_report"]

@@ -1,0 +1,124 @@
+"""The paired sections: learned guards against the scripted baselines on the same evaluation episodes,
+and two experiments against each other where they played the same episodes (differences per seed)."""
+
+from __future__ import annotations
+
+import math
+
+from demaddpg.stats import ci_verdict, paired_stats, summary_stats
+from demaddpg.tools.report.config import METRICS
+from demaddpg.tools.report.runs import Group, as_floats, task_label
+from demaddpg.tools.report.tables import decimals, md_table, value_text
+
+BASELINES = ("noop", "greedy")
+"""Scripted policies a learned one is judged against, when the evaluation files hold them."""
+
+
+def baseline_rows(groups: list[Group]) -> list[dict]:
+    """Per experiment and evaluated scenario: the learned policy and each scripted baseline on the
+    same evaluation episodes (`demaddpg evaluate RUN --baselines`), and the paired per-seed
+    differences learned − baseline (mean and 95% t half-width over seeds). Runs without a baselines
+    file are left out of their row (`runs_without` counts them)."""
+    rows = []
+    for g in groups:
+        scenarios = g.config.scenario_list if g.multi else (g.config.scenario_label,)
+        for scenario in scenarios:
+            files = [run.baselines[scenario] for run in g.runs if scenario in run.baselines]
+            if not files:
+                continue
+            names = [b for b in BASELINES if all(b in f for f in files)]
+            row = {"experiment": g.label, "task": task_label(g.config, scenario) if g.multi else g.task,
+                   "runs_without": len(g.runs) - len(files), "metrics": {}}
+            for metric in METRICS:
+                learned = as_floats([v for f in files for v in f["learned"][metric]["per_seed"]])
+                entry = {"learned": summary_stats(learned)}
+                for b in names:
+                    baseline = as_floats([v for f in files for v in f[b][metric]["per_seed"]])
+                    entry[b] = summary_stats(baseline)
+                    entry[f"learned - {b}"] = paired_stats(learned, baseline)
+                row["metrics"][metric] = entry
+            rows.append(row)
+    return rows
+
+
+def baselines_markdown(rows: list[dict]) -> list[str]:
+    lines = ["## Against the scripted baselines (same evaluation episodes)", "",
+             "From each run's `eval__<scenario>__<episodes>__baselines.json` (`demaddpg evaluate RUN --baselines`): "
+             "the learned guards, noop and greedy played the very same episodes, so learned − baseline is paired "
+             "per seed; ± is the 95% t half-width over seeds, and *CI vs 0* says where that interval of the "
+             "paired difference lies.", ""]
+    if not rows:
+        return lines + ["No run directory has a baselines evaluation file.", ""]
+    for metric in METRICS:
+        header = ["experiment", "task", "seeds", "learned"] + list(BASELINES) + [f"learned − {b}" for b in BASELINES]
+        body = []
+        for row in rows:
+            entry = row["metrics"][metric]
+            cells = [row["experiment"], row["task"], str(len(entry["learned"]["per_seed"])), stat_text(entry["learned"])]
+            cells += [stat_text(entry[b]) if b in entry else "" for b in BASELINES]
+            cells += [f"{stat_text(entry[f'learned - {b}'])} ({ci_verdict(entry[f'learned - {b}'])})"
+                      if b in entry else "" for b in BASELINES]
+            body.append(cells)
+        lines += [f"**{metric.replace('_', ' ')}** (CI vs 0 in brackets)", ""] + md_table(header, body) + [""]
+    lines += [f"Note: {row['experiment']} on {row['task']}: {row['runs_without']} run directories have no baselines "
+              "file and are left out of this section." for row in rows if row["runs_without"]]
+    return lines + [""]
+
+
+def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[str, float]]:
+    """(run seed, seeds, index) -> {metric: learned value, "noop": noop's global return} from the
+    group's baselines files. A seed is named by all three because its key is `split(key(seed), seeds)[index]`."""
+    values = {}
+    for run in group.runs:
+        policies = run.baselines.get(scenario)
+        if policies is None or "noop" not in policies:
+            continue
+        for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
+            values[(run.config.seed, run.config.seeds, i)] = {
+                "noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
+    return values
+
+
+def paired_rows(groups: list[Group]) -> list[dict]:
+    """Every two experiments on one task, paired per seed where both played the same evaluation
+    episodes: the same seed key and the same noop return on them (noop's return depends on the
+    episodes alone, so a different episode count or evaluation seed shows there). X − Y per seed,
+    mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
+    single = [g for g in groups if not g.multi]
+    values = [_per_seed(g, g.config.scenario_label) for g in single]
+    rows = []
+    for i, (x, xs) in enumerate(zip(single, values)):
+        for y, ys in zip(single[i + 1:], values[i + 1:]):
+            if x.task != y.task:
+                continue
+            seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
+            if not seeds:
+                continue
+            rows.append({"x": x.label, "y": y.label, "task": x.task, "seeds": [list(s) for s in seeds],
+                         "metrics": {m: paired_stats(as_floats([xs[s][m] for s in seeds]),
+                                                     as_floats([ys[s][m] for s in seeds]))
+                                     for m in METRICS}})
+    return rows
+
+
+def paired_markdown(rows: list[dict]) -> list[str]:
+    lines = ["## Between experiments (same evaluation episodes)", "",
+             "Two experiments on one task, paired per seed where both played the very same evaluation episodes "
+             "(the same seed key, `--seed` and `--seeds` of the run and the index in it, and noop's return on them equal): "
+             "X − Y per seed, ± the 95% t half-width over those seeds, and where that interval lies against 0.", ""]
+    if not rows:
+        return lines + ["No two experiments share evaluation episodes (`demaddpg evaluate RUN --baselines` on the same seeds).", ""]
+    header = ["X", "Y", "task", "seeds"] + [f"X − Y, {m.replace('_', ' ')}" for m in METRICS]
+    body = [[row["x"], row["y"], row["task"], str(len(row["seeds"]))]
+            + [f"{stat_text(row['metrics'][m])} ({ci_verdict(row['metrics'][m])})" for m in METRICS] for row in rows]
+    return lines + md_table(header, body) + [""]
+
+
+def stat_text(stats: dict) -> str:
+    """`mean ± ci95` of a `summary_stats` dict, to the interval's first significant digit."""
+    if stats["mean"] is None:
+        return "n/a"
+    return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
+
+
+__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "paired_markdown", "paired_rows"]

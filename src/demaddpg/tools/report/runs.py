@@ -1,0 +1,254 @@
+"""Reading run directories and pooling them into experiments (`Group`): what every table, figure and
+section of the report is computed from."""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import json
+import os
+import re
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from demaddpg.tools.report.config import ReportConfig
+from demaddpg.training import rundir
+from demaddpg.training.config import TrainConfig
+
+SEED_FIELDS = ("seed", "seeds", "run_root", "progress", "preset")
+"""Config fields that do not change the experiment: runs differing only in these are pooled."""
+VARIANT_FIELDS = ("algo", "td3", "per", "uvfa")
+"""Config fields named by the row label (`TrainConfig.algo_label`)."""
+ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides")
+"""Environment overrides: they change the task, so they name the column."""
+EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(?P<baselines>__baselines)?\.json")
+
+
+@dataclass
+class Run:
+    """One run directory."""
+
+    path: str
+    config: TrainConfig
+    final: dict | None
+    """final_eval.json; None while the run is unfinished."""
+    per_scenario: dict[str, dict] = field(default_factory=dict)
+    """scenario -> `policies.learned` of its eval__<scenario>__<episodes>*.json with the most episodes."""
+    baselines: dict[str, dict] = field(default_factory=dict)
+    """scenario -> `policies` (learned, noop, greedy, ...) of its eval__<scenario>__<episodes>__baselines.json
+    with the most episodes: every policy played the same evaluation episodes."""
+
+    @property
+    def multi(self) -> bool:
+        return not self.config.env and len(self.config.scenario_list) > 1
+
+
+def find_run_dirs(root: str) -> list[str]:
+    """Every directory under `root` (itself included) holding config.json and metrics.csv, sorted.
+
+    Symbolic links to directories are followed, so a pool of links to runs kept elsewhere reports
+    like a pool of copies; a directory reached twice (a link cycle, or two links to one run) counts once.
+    """
+    if not os.path.isdir(root):
+        raise ValueError(f"{root!r} is not a directory: give the folder holding the run directories "
+                         "(e.g. runs/, or a sweep's output)")
+    found, seen = [], set()
+    for path, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(path)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        dirnames.sort()
+        if rundir.CONFIG in filenames and "metrics.csv" in filenames:
+            found.append(path)
+            dirnames[:] = []  # a run directory holds no runs (only tensorboard/)
+    return found
+
+
+def scenario_evals(path: str, baselines_only: bool = False) -> dict[str, dict]:
+    """scenario -> `policies` of the evaluation file with the most episodes (`baselines_only`: among
+    the `__baselines` files, whose learned and scripted policies played the same episodes)."""
+    best: dict[str, tuple[int, dict]] = {}
+    for file in sorted(glob.glob(os.path.join(path, "eval__*.json"))):
+        match = EVAL_FILE.fullmatch(os.path.basename(file))
+        if not match or (baselines_only and not match["baselines"]):
+            continue
+        episodes = int(match["episodes"])
+        if match["scenario"] not in best or episodes > best[match["scenario"]][0]:
+            with open(file) as f:
+                best[match["scenario"]] = (episodes, json.load(f)["policies"])
+    return {scenario: policies for scenario, (_, policies) in best.items()}
+
+
+def learned_evals(path: str) -> dict[str, dict]:
+    """scenario -> the learned policy's stats in the evaluation file with the most episodes."""
+    return {scenario: policies["learned"] for scenario, policies in scenario_evals(path).items()}
+
+
+def load_run(path: str) -> Run:
+    """The run directory at `path` (ValueError if its config.json cannot be read)."""
+    final = None
+    if rundir.is_finished(path):
+        with open(os.path.join(path, rundir.FINAL_EVAL)) as f:
+            final = json.load(f)
+    return Run(path, rundir.read_config(path), final, learned_evals(path), scenario_evals(path, baselines_only=True))
+
+
+def comparable(config: TrainConfig) -> dict:
+    """The config without the fields that do not change the experiment (and, for multi-scenario
+    runs, without `scenario`, which `scenarios` overrides)."""
+    raw = dataclasses.asdict(config)
+    for name in SEED_FIELDS:
+        raw.pop(name)
+    if config.scenarios:
+        raw.pop("scenario")
+    return raw
+
+
+def env_options(config: TrainConfig) -> list[str]:
+    """`name=value` of every environment override that is set."""
+    options = [f"{name}={getattr(config, name)}" for name in ENV_FIELDS[:-1] if getattr(config, name) is not None]
+    return options + [f"{k}={v}" for k, v in sorted(config.env_overrides.items())]
+
+
+def task_label(config: TrainConfig, scenario: str | None = None) -> str:
+    """Column name: `scenario` (default: what the run trained on) with its environment options."""
+    options = env_options(config)
+    base = scenario if scenario is not None else config.scenario_label
+    return f"{base} [{', '.join(options)}]" if options else base
+
+
+@dataclass
+class Group:
+    """Runs of one experiment (configs equal up to SEED_FIELDS); their seeds are pooled."""
+
+    runs: list[Run]
+    options: str = ""
+    """Options that tell this group apart from others sharing its cells ('' when none)."""
+
+    @property
+    def config(self) -> TrainConfig:
+        return self.runs[0].config
+
+    @property
+    def multi(self) -> bool:
+        return self.runs[0].multi
+
+    @property
+    def variant(self) -> str:
+        return self.config.algo_label
+
+    @property
+    def label(self) -> str:
+        return f"{self.variant} [{self.options}]" if self.options else self.variant
+
+    @property
+    def task(self) -> str:
+        """The task trained on (a multi-scenario run: the scenarios joined with +)."""
+        return task_label(self.config)
+
+    def final_scores(self, metric: str) -> np.ndarray:
+        """[S] per-seed final evaluation of `metric`, every run's seeds in turn (NaN for a missing value)."""
+        return as_floats([v for run in self.runs for v in run.final[metric]["per_seed"]])
+
+    def scenario_scores(self, metric: str, scenario: str) -> np.ndarray:
+        """[S'] per-seed evaluation on `scenario` of the runs that have one (multi-scenario groups)."""
+        return as_floats([v for run in self.runs if scenario in run.per_scenario
+                        for v in run.per_scenario[scenario][metric]["per_seed"]])
+
+    def train_minutes(self) -> np.ndarray:
+        """[R] wall-clock training time of each run directory, minutes (all its seeds at once)."""
+        return np.array([run.final["wall_time"] / 60.0 for run in self.runs])
+
+
+def as_floats(values) -> np.ndarray:
+    """float64 array of JSON values, None as NaN."""
+    return np.array([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+
+
+def group_runs(runs: list[Run]) -> list[Group]:
+    """Pool runs whose configs agree up to SEED_FIELDS, then name each group's distinguishing options."""
+    by_key: dict[str, list[Run]] = {}
+    for run in runs:
+        by_key.setdefault(json.dumps(comparable(run.config), sort_keys=True, default=str), []).append(run)
+    groups = [Group(members) for members in by_key.values()]
+    for multi in (False, True):
+        label_options([g for g in groups if g.multi == multi])
+    return groups
+
+
+def label_options(groups: list[Group]) -> None:
+    """Set `options` of groups that would share a row and a column otherwise.
+
+    Groups of one variant training on one task (single-scenario) or with one environment
+    (multi-scenario) form a bucket; every field that varies inside some bucket is named, on each
+    group whose value differs from TrainConfig's default (so the plain runs keep the plain label).
+    """
+    buckets: dict[tuple, list[dict]] = defaultdict(list)
+    for g in groups:
+        column = tuple(env_options(g.config)) if g.multi else g.task
+        buckets[(g.variant, column)].append(_option_fields(g.config))
+    varying = sorted({name for bucket in buckets.values() if len(bucket) > 1 for name in bucket[0]
+                      if len({repr(d[name]) for d in bucket}) > 1})
+    default = dataclasses.asdict(TrainConfig())
+    for g in groups:
+        values = _option_fields(g.config)
+        g.options = ", ".join(f"{name}={_show(values[name])}" for name in varying if values[name] != default[name])
+
+
+def _option_fields(config: TrainConfig) -> dict:
+    raw = comparable(config)
+    for name in VARIANT_FIELDS + ENV_FIELDS + ("scenario",):
+        raw.pop(name, None)
+    return raw
+
+
+def _show(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return "(" + ", ".join(map(str, value)) + ")"
+    return str(value)
+
+
+def evaluate_missing(runs: list[Run]) -> None:
+    """Evaluate finished multi-scenario runs on their scenarios that have no evaluation file yet."""
+    from demaddpg.training.evaluation import evaluate_run
+
+    for run in runs:
+        if run.multi and run.final is not None:
+            for scenario in run.config.scenario_list:
+                if scenario not in run.per_scenario:
+                    print(f"evaluating {run.path} on {scenario} ({run.config.final_eval_episodes} episodes)", flush=True)
+                    evaluate_run(run.path, episodes=run.config.final_eval_episodes, scenario=scenario)
+            run.per_scenario = learned_evals(run.path)
+
+
+def collect(config: ReportConfig) -> tuple[list[Group], list[str]]:
+    """Groups of the finished runs under config.runs, and notes on what was left out (ValueError if nothing is left)."""
+    paths = find_run_dirs(config.runs)
+    if not paths:
+        raise ValueError(f"no run directories under {config.runs!r} (a run directory holds config.json and "
+                         "metrics.csv; `demaddpg train` and `demaddpg sweep` write them)")
+    runs, notes = [], []
+    for path in paths:
+        try:
+            runs.append(load_run(path))
+        except ValueError as error:
+            notes.append(f"skipped {path}: {error}")
+    if config.evaluate_multi:
+        evaluate_missing(runs)
+    unfinished = [r.path for r in runs if r.final is None]
+    if unfinished:
+        notes.append("unfinished (no final_eval.json; finish with `demaddpg train --resume RUN`): " + ", ".join(unfinished))
+    finished = [r for r in runs if r.final is not None]
+    if not finished:
+        raise ValueError(f"none of the {len(paths)} run directories under {config.runs!r} is finished "
+                         f"(final_eval.json): {'; '.join(notes)}")
+    return group_runs(finished), notes
+
+
+__all__ = ["ENV_FIELDS", "EVAL_FILE", "Group", "Run", "SEED_FIELDS", "VARIANT_FIELDS", "as_floats", "collect",
+           "comparable", "env_options", "evaluate_missing", "find_run_dirs", "group_runs", "label_options",
+           "learned_evals", "load_run", "scenario_evals", "task_label"]
