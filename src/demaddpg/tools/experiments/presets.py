@@ -182,6 +182,15 @@ def fidelity_preset(name: str, description: str, options: tuple[str, ...]) -> Sw
                        scenes=FIDELITY_SCENES, evaluate_baselines=True)
 
 
+ALPHAS = (0.25, 0.5, 0.9)
+"""The entangled reward's weights α of the α question, beside each scenario's default (SPEC §1.4)."""
+ALPHA_VARIANTS = (algorithm("maddpg"),) + tuple(
+    Variant(f"maddpg+alpha{alpha}", (("algo", "maddpg"), ("alpha", alpha))) for alpha in ALPHAS)
+"""MADDPG with the scenario's default α, then with each of ALPHAS."""
+REFERENCE_SCENE = FIDELITY_SCENES[0]
+PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),) + PROTECT.overrides[4:])
+"""DE-MAUPG (TD3+PER) with protect's n-step (n = 5) global targets and clipped local targets."""
+
 PRESETS: dict[str, SweepPreset] = {
     preset.name: preset for preset in (
         SweepPreset("paper-single", "the paper's Tables I-II: each variant trained on each scenario, 8 seeds, "
@@ -195,6 +204,16 @@ PRESETS: dict[str, SweepPreset] = {
         SweepPreset("scenes-paper", "the paper's DE-MADDPG (TD3+PER) and DDPG on Pie-in-the-Face and Street, 2 seeds, "
                     "the paper's budget", (algorithm("de_maddpg", td3=True, per=True), algorithm("ddpg")),
                     ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE),
+        SweepPreset("alpha", "the alpha question: MADDPG with the entangled reward's alpha in {default, 0.25, 0.5, "
+                    "0.9} on the reference scene and Shopping Mall, 2 seeds, 20 000 episodes, each cell beside the "
+                    "scripted baselines (DE-MADDPG, which has no alpha, is the horizontal band)", ALPHA_VARIANTS,
+                    ("random_landmarks_reference", "shopping_mall"), seeds=2, base=PAPER_BASE,
+                    scenes=(REFERENCE_SCENE,), evaluate_baselines=True),
+        SweepPreset("multi-protect", "Tables III-IV at the paper's budget: DE-MAUPG (TD3+PER) with protect's options "
+                    "and MAUPG trained on all four scenarios at once, 2 seeds, 20 000 episodes, evaluated on each "
+                    "scenario beside the scripted baselines", (PROTECT_UVFA, algorithm("de_maddpg", td3=True, per=True,
+                                                                                  uvfa=True), algorithm("maddpg", uvfa=True)),
+                    SCENARIOS, multi_scenario=True, seeds=2, base=PAPER_BASE, evaluate_baselines=True),
         fidelity_preset("fidelity", "do learned guards protect? DE-MADDPG (TD3+PER), MADDPG and DDPG on Shopping Mall, "
                         "Random Landmarks and its reference scene, 2 seeds, 3 000 episodes, each cell evaluated beside "
                         "noop, random and greedy on the same episodes", ("paper",)),
@@ -212,5 +231,5 @@ PRESETS: dict[str, SweepPreset] = {
 """The presets `demaddpg sweep --preset` knows (`--list` shows them)."""
 
 
-__all__ = ["FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
+__all__ = ["ALPHAS", "ALPHA_VARIANTS", "PROTECT_UVFA", "FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
            "Variant", "algorithm", "fidelity_preset", "fidelity_variant"]
