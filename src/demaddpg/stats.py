@@ -4,6 +4,8 @@ summary all call these (numpy and scipy only, so `training` and `tools` both may
 - `summary_stats`: mean ± 95% Student-t half-width over seeds, the `{mean, ci95, per_seed}` form
   of final_eval.json and the eval__*.json files;
 - `mean_and_band`: the same interval per evaluation point of [seeds, points] learning curves;
+- `bootstrap_band`: a percentile-bootstrap interval of the mean per evaluation point (it stays inside
+  the values' range: the report's learning-curve bands);
 - `paired_stats` and `ci_verdict`: differences of two policies on the same episodes, and where
   their interval lies against 0;
 - `normal_mean_ci`: mean ± 95% normal-approximation half-width over hundreds of episodes;
@@ -55,6 +57,23 @@ def mean_and_band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     with np.errstate(invalid="ignore", divide="ignore"):
         half = t_half_width(np.nanstd(values, axis=0, ddof=1), n)
     return mean, np.where(n >= 2, half, np.nan)
+
+
+def bootstrap_band(values: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """[S, P] -> (low [P], high [P]): 95% percentile-bootstrap interval of the mean over seeds at each
+    point, the seeds resampled with replacement (`reps` times, NumPy generator seeded with `seed`;
+    NaN values left out, NaN bounds where a point has fewer than two values). The mean of a resample
+    lies between the smallest and the largest value, so the band never leaves the values' range
+    (returns that are all <= 0 give a band <= 0, where a Student-t band of two seeds reaches far past)."""
+    import warnings
+
+    values = np.asarray(values, dtype=np.float64)
+    index = np.random.default_rng(seed).integers(0, values.shape[0], size=(reps, values.shape[0]))
+    with warnings.catch_warnings():  # resamples of a point's NaN values only
+        warnings.simplefilter("ignore", RuntimeWarning)
+        low, high = np.nanpercentile(np.nanmean(values[index], axis=1), [2.5, 97.5], axis=0)
+    enough = np.sum(np.isfinite(values), axis=0) >= 2
+    return np.where(enough, low, np.nan), np.where(enough, high, np.nan)
 
 
 def paired_stats(x, y) -> dict:
@@ -121,5 +140,5 @@ def improvement_interval(x: np.ndarray, y: np.ndarray, reps: int, seed: int) -> 
     return float(point["x,y"][0]), float(interval["x,y"][0, 0]), float(interval["x,y"][1, 0])
 
 
-__all__ = ["ci_verdict", "improvement_interval", "iqm_interval", "mean_and_band", "normal_mean_ci", "paired_stats",
+__all__ = ["bootstrap_band", "ci_verdict", "improvement_interval", "iqm_interval", "mean_and_band", "normal_mean_ci", "paired_stats",
            "rliable_modules", "seeded_numpy_global", "summary_stats", "t_half_width"]

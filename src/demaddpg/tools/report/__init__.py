@@ -21,13 +21,20 @@ Where runs were evaluated with `--baselines`, report.md adds the paired comparis
 greedy on the same episodes (learned − baseline per seed, its 95% CI and where that lies against 0),
 and between any two experiments on one task that played the same episodes (X − Y per seed).
 
+Where MADDPG runs on one task cover two or more α (the entangled reward's weight, `--alpha`; the
+scenario's default when unset), "The α question" shows their final returns against α beside every
+DE-MADDPG experiment of that task (a horizontal band).
+
 Outputs in OUT: report.md (everything, images linked), report.json (every number), tables.tex
-(`--format tex`), curves__<task>.png/.svg and stability__<task>.png/.svg.
+(`--format tex`), curves__<task>.png/.svg (mean over seeds; each seed's line for experiments of up to
+3 seeds, a 95% bootstrap band for more; noop and greedy as reference lines where the runs have a
+baselines file), stability__<task>.png/.svg, alpha__<task>.png/.svg (the α question) and
+marl_eval.json (the runs in the raw-data JSON of InstaDeep's marl-eval).
 
 Modules: `config` (the options, `ReportConfig`), `runs` (reading and grouping run directories),
 `tables` (Tables I–V: Markdown, LaTeX, JSON), `figures` (curves, stability), `aggregates` (rliable's
 IQM and probability of improvement), `paired` (the baselines and between-experiment sections),
-`document` (report.md, report.json, tables.tex). Every interval comes from `demaddpg.stats`.
+`alpha` (the α question), `marl_eval` (marl_eval.json), `document` (report.md, report.json, tables.tex). Every interval comes from `demaddpg.stats`.
 """
 
 from demaddpg.tools.report.config import ReportConfig

@@ -7,8 +7,10 @@ import os
 
 from demaddpg.stats import rliable_modules
 from demaddpg.tools.report.aggregates import rliable_markdown, rliable_section
+from demaddpg.tools.report.alpha import alpha_markdown, alpha_rows, plot_alpha
 from demaddpg.tools.report.config import ReportConfig, command_of, parse_formats, parse_pairs
-from demaddpg.tools.report.figures import write_figures
+from demaddpg.tools.report.figures import PER_SEED_MAX, write_figures
+from demaddpg.tools.report import marl_eval
 from demaddpg.tools.report.paired import baseline_rows, baselines_markdown, paired_markdown, paired_rows
 from demaddpg.tools.report.runs import Group, collect
 from demaddpg.tools.report.tables import (
@@ -17,9 +19,10 @@ from demaddpg.tools.report.tables import (
 from demaddpg.training import rundir
 
 def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
-                    baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict]) -> str:
-    """report.md: the tables, the figures (linked), the paired comparisons with the scripted baselines
-    and between experiments, rliable's section, the runs read and the notes."""
+                    baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict],
+                    alpha: list[dict] = ()) -> str:
+    """report.md: the tables, the figures (linked), the α question (where there is one), the paired
+    comparisons with the scripted baselines and between experiments, rliable's section, the runs read and the notes."""
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
@@ -27,16 +30,22 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
              "## Tables (the paper's layout, our numbers beside the paper's)", ""]
     for table in tables:
         lines += table_markdown(table, config.rows)
-    lines += ["## Learning curves", "", f"From metrics.csv ({source}); band = 95% CI over seeds.", ""]
+    lines += ["## Learning curves", "",
+              f"From metrics.csv ({source}). Thick: the mean over seeds; thin: each seed, for experiments of at most "
+              f"{PER_SEED_MAX} seeds; band (more seeds): 95% bootstrap CI of the mean; grey: noop (dashed) and greedy "
+              "(dotted) on the final evaluation's episodes, where the runs have a baselines file.", ""]
     lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["curves"]] + [""]
     lines += ["## Stability: one seed per algorithm", "",
               f"Seed #{config.stability_seed} of each algorithm's global-return curve (the paper's stability figure "
               "shows Shopping Mall).", ""]
     lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["stability"]] + [""]
+    lines += alpha_markdown(alpha, figures.get("alpha", []))
     lines += baselines_markdown(baselines)
     lines += paired_markdown(paired)
     if section is not None:
         lines += rliable_markdown(section, tables, config.rows)
+    lines += ["## marl-eval", "", f"[{marl_eval.FILE}]({marl_eval.FILE}): every experiment's evaluation curve and "
+              "final evaluation per seed in the raw-data JSON of InstaDeep's marl-eval (`data_process_pipeline`).", ""]
     lines += ["## Runs", ""] + md_table(
         ["experiment", "trained on", "seeds", "run directories"],
         [[g.label, g.task, str(sum(r.config.seeds for r in g.runs)),
@@ -64,18 +73,22 @@ def write_report(config: ReportConfig) -> dict:
     os.makedirs(out, exist_ok=True)
     tables = build_tables(groups, paper)
     figures = write_figures(groups, out, config)
+    alpha = alpha_rows(groups)
+    figures["alpha"] = plot_alpha(alpha, out)
+    rundir.atomic_write(os.path.join(out, marl_eval.FILE), marl_eval.marl_eval_text(groups))
     section = None
     if config.rliable:
         section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
                    "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
     baselines, paired = baseline_rows(groups), paired_rows(groups)
     rundir.atomic_write(os.path.join(out, "report.md"),
-                        report_markdown(config, groups, tables, figures, baselines, section, notes, paired))
+                        report_markdown(config, groups, tables, figures, baselines, section, notes, paired, alpha))
     if "tex" in formats:
         rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
     result = {"runs": config.runs, "out": out, "tables": [table_json(t) for t in tables],
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
-              "baselines": baselines, "paired": paired, "rliable": section, "notes": notes,
+              "baselines": baselines, "paired": paired, "alpha": alpha, "marl_eval": marl_eval.FILE,
+              "rliable": section, "notes": notes,
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
     rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))
     return result

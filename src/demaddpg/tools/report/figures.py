@@ -1,4 +1,5 @@
-"""The report's figures: learning curves with 95% CI bands and the one-seed stability plot (PNG and SVG)."""
+"""The report's figures: learning curves (each seed's line for groups of a few seeds, a bootstrap band
+of the mean for more, the scripted baselines as reference lines) and the one-seed stability plot (PNG and SVG)."""
 
 from __future__ import annotations
 
@@ -10,10 +11,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from demaddpg.stats import mean_and_band
+from demaddpg.stats import bootstrap_band
 from demaddpg.tools.report.config import METRICS, ReportConfig
+from demaddpg.tools.report.paired import BASELINES
 from demaddpg.tools.report.runs import Group
 from demaddpg.training import rundir
+
+PER_SEED_MAX = 3
+"""Groups with at most this many seeds show every seed's curve (thin lines) instead of a band: a 95%
+interval of two or three seeds says little (Student's t with 1 degree of freedom is 12.7 standard errors)."""
+BAND_REPS, BAND_SEED = 2000, 0
+"""Bootstrap replications and seed of the learning-curve bands (the same figure every time)."""
+REFERENCE_STYLE = {"noop": {"color": "0.25", "linestyle": "--"}, "greedy": {"color": "0.25", "linestyle": ":"}}
+"""How each scripted baseline's reference line is drawn."""
 
 @dataclass
 class Curves:
@@ -66,34 +76,127 @@ def save_figure(fig, out_dir: str, stem: str) -> list[str]:
     return names
 
 
-def plot_curves(groups: list[Group], task: str, out_dir: str, source: str) -> list[str]:
-    """curves__<task>: global and local return against episodes, one line per group, 95% CI band."""
+def short_number(x: float, _position=None) -> str:
+    """Tick label of an episode count: 5000 -> 5k, 12500 -> 12.5k, 2000000 -> 2M, 400 -> 400."""
+    if x == 0:
+        return "0"
+    for scale, suffix in ((1e6, "M"), (1e3, "k")):
+        if abs(x) >= scale:
+            return f"{x / scale:g}{suffix}"
+    return f"{x:g}"
+
+
+def episode_axis(ax) -> None:
+    """x axis of training episodes: at most ~6 round ticks, labelled 5k, 10k, ..."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10], integer=True))
+    ax.xaxis.set_major_formatter(FuncFormatter(short_number))
+    ax.set_xlabel("training episode")
+
+
+def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int]]]:
+    """policy -> metric -> (mean, seeds) of each scripted baseline in the groups' baselines files
+    (`eval__<scenario>__<episodes>__baselines.json`, single-scenario groups; the same seed of the
+    same episodes evaluated by several runs counts once). Empty when no group has such a file."""
+    levels: dict[str, dict[str, tuple[float, int]]] = {}
+    for policy in BASELINES:
+        for metric in METRICS:
+            seen = {}
+            for g in groups:
+                if g.multi:
+                    continue
+                for run in g.runs:
+                    policies = run.baselines.get(g.config.scenario_label, {})
+                    if policy in policies:
+                        for i, v in enumerate(policies[policy][metric]["per_seed"]):
+                            if v is not None:
+                                seen[(run.config.seed, run.config.seeds, i, v)] = float(v)
+            if seen:
+                levels.setdefault(policy, {})[metric] = (float(np.mean(list(seen.values()))), len(seen))
+    return levels
+
+
+def draw_references(ax, levels: dict, metric: str) -> list:
+    """Horizontal lines of the scripted baselines' `metric`, labelled `noop (-1.88, n=2)`; returns them."""
+    lines = []
+    for policy, by_metric in levels.items():
+        if metric in by_metric:
+            mean, n = by_metric[metric]
+            lines.append(ax.axhline(mean, lw=1.2, label=f"{policy} ({mean:.2f}, n={n})", **REFERENCE_STYLE.get(policy, {})))
+    return lines
+
+
+def draw_group(ax, episodes: np.ndarray, values: np.ndarray, label: str, marker: str | None):
+    """Mean over seeds (thick), and each seed (thin) for up to PER_SEED_MAX seeds, else a 95% bootstrap band."""
+    n = values.shape[0]
+    with np.errstate(all="ignore"):
+        mean = np.nanmean(values, axis=0) if n > 1 else values[0]
+    line, = ax.plot(episodes, mean, lw=1.8, marker=marker, ms=3, label=f"{label} (n={n})")
+    if 1 < n <= PER_SEED_MAX:
+        for k, row in enumerate(values):
+            ax.plot(episodes, row, color=line.get_color(), lw=0.7, alpha=0.45, label=f"_{label} seed {k}")
+    elif n > PER_SEED_MAX:
+        low, high = bootstrap_band(values, BAND_REPS, BAND_SEED)
+        ax.fill_between(episodes, low, high, color=line.get_color(), alpha=0.2, lw=0)
+    return line
+
+
+def legend_below(fig, handles: list) -> float:
+    """The groups' legend under the panels (up to 3 columns); returns the figure fraction it takes."""
+    if not handles:
+        return 0.0
+    columns = min(3, -(-len(handles) // 3))
+    fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize=7, frameon=False)
+    return 0.04 * -(-len(handles) // columns) + 0.01
+
+
+def curves_figure(groups: list[Group], task: str, source: str):
+    """The learning-curve figure of one task (its matplotlib Figure; `plot_curves` saves it)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.4))
+    seeds, handles = [], []
     for g in groups:
         curves = group_curves(g, source)
-        for ax, metric in zip(axes, METRICS):
-            mean, half = mean_and_band(curves.values[metric])
-            line, = ax.plot(curves.episodes, mean, marker="o" if curves.episodes.size <= 30 else None, ms=3,
-                            label=f"{g.label} (n={curves.values[metric].shape[0]})")
-            if half is not None:
-                ax.fill_between(curves.episodes, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+        marker = "o" if curves.episodes.size <= 30 else None
+        handles += [draw_group(ax, curves.episodes, curves.values[metric], g.label, marker)
+                    for ax, metric in zip(axes, METRICS)][:1]
+        seeds.append(curves.values[METRICS[0]].shape[0])
+    levels = baseline_levels(groups)
     what = "periodic evaluation" if source == "eval" else "training episodes"
     for ax, metric in zip(axes, METRICS):
-        ax.set_xlabel("training episode")
+        references = draw_references(ax, levels, metric)
+        episode_axis(ax)
         ax.set_ylabel(f"{metric.replace('_', ' ')} ({what})")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"{task}: mean over seeds, band = 95% CI (Student t)", fontsize=10)
-    fig.tight_layout()
+        if references:
+            ax.legend(handles=references, fontsize=7, loc="lower right")
+    bottom = legend_below(fig, handles)
+    parts = ["thick: mean over seeds"]
+    if any(1 < n <= PER_SEED_MAX for n in seeds):
+        parts.append(f"thin: each seed (groups of ≤{PER_SEED_MAX} seeds)")
+    if any(n > PER_SEED_MAX for n in seeds):
+        parts.append("band: 95% bootstrap CI of the mean")
+    if levels:
+        parts.append("grey: scripted baselines (final-evaluation episodes)")
+    fig.suptitle(f"{task}\n" + "; ".join(parts), fontsize=9)
+    fig.tight_layout(rect=(0, bottom, 1, 0.98))
+    return fig
+
+
+def plot_curves(groups: list[Group], task: str, out_dir: str, source: str) -> list[str]:
+    """curves__<task>: global and local return against episodes, one colour per group (see `curves_figure`)."""
+    import matplotlib.pyplot as plt
+
+    fig = curves_figure(groups, task, source)
     names = save_figure(fig, out_dir, f"curves__{slug(task)}")
     plt.close(fig)
     return names
 
 
-def plot_stability(groups: list[Group], task: str, out_dir: str, source: str, seed: int) -> list[str]:
-    """stability__<task>: one seed's global-return curve per group (the paper's stability figure)."""
+def stability_figure(groups: list[Group], task: str, source: str, seed: int):
+    """One seed's global-return curve per group, the scripted baselines beside them (None when no group has that seed)."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
@@ -106,13 +209,24 @@ def plot_stability(groups: list[Group], task: str, out_dir: str, source: str, se
             drawn += 1
     if not drawn:
         plt.close(fig)
-        return []
-    ax.set_xlabel("training episode")
+        return None
+    draw_references(ax, baseline_levels(groups), "global_return")
+    episode_axis(ax)
     ax.set_ylabel("global return")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(f"{task}: seed #{seed} of each algorithm", fontsize=10)
     fig.tight_layout()
+    return fig
+
+
+def plot_stability(groups: list[Group], task: str, out_dir: str, source: str, seed: int) -> list[str]:
+    """stability__<task>: one seed's global-return curve per group (the paper's stability figure)."""
+    import matplotlib.pyplot as plt
+
+    fig = stability_figure(groups, task, source, seed)
+    if fig is None:
+        return []
     names = save_figure(fig, out_dir, f"stability__{slug(task)}")
     plt.close(fig)
     return names
@@ -132,4 +246,6 @@ def write_figures(groups: list[Group], out: str, config: ReportConfig) -> dict[s
     return figures
 
 
-__all__ = ["Curves", "group_curves", "plot_curves", "plot_stability", "read_curves", "save_figure", "write_figures"]
+__all__ = ["BAND_REPS", "BAND_SEED", "Curves", "PER_SEED_MAX", "baseline_levels", "curves_figure", "episode_axis",
+           "group_curves", "plot_curves", "plot_stability", "read_curves", "save_figure", "short_number",
+           "stability_figure", "write_figures"]

@@ -1,0 +1,149 @@
+"""The α question: MADDPG trained with the entangled reward r = α r_g + (1 − α) r_l at several α
+(`TrainConfig.alpha`, the sweep preset `alpha`), beside DE-MADDPG, which learns r_g and r_l with
+separate critics and has no α. From the final evaluation the report's Tables I–II use.
+
+A task's section exists when its MADDPG runs (single-scenario, built-in scenario) cover at least two
+distinct α: a run's α is config.alpha, or its scenario's default (`demaddpg.envs.DEFAULTS`) when
+unset. α is an environment option, so the tables show each α as its own column; here the task is
+named without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from demaddpg.envs import DEFAULTS
+from demaddpg.stats import summary_stats
+from demaddpg.tools.report.config import METRICS
+from demaddpg.tools.report.figures import save_figure, slug
+from demaddpg.tools.report.paired import stat_text
+from demaddpg.tools.report.runs import Group, env_options
+from demaddpg.tools.report.tables import md_table
+from demaddpg.training.config import TrainConfig
+
+ENTANGLED = ("maddpg",)
+"""Algorithms trained on the entangled reward, whose α is swept."""
+DISENTANGLED = ("de_maddpg",)
+"""Algorithms with separate global and local critics: no α, drawn as horizontal bands."""
+
+
+def run_alpha(config: TrainConfig) -> float | None:
+    """The α a run trained with: config.alpha, else its scenario's default (None for an own environment)."""
+    if config.alpha is not None:
+        return float(config.alpha)
+    if config.env or config.scenario not in DEFAULTS:
+        return None
+    return float(DEFAULTS[config.scenario].alpha)
+
+
+def alpha_free_task(config: TrainConfig) -> str:
+    """The task's column name without its `alpha=` option."""
+    options = [o for o in env_options(config) if not o.startswith("alpha=")]
+    return f"{config.scenario_label} [{', '.join(options)}]" if options else config.scenario_label
+
+
+def _stats(groups: list[Group]) -> dict:
+    return {m: summary_stats(np.concatenate([g.final_scores(m) for g in groups])) for m in METRICS}
+
+
+def alpha_rows(groups: list[Group]) -> list[dict]:
+    """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label, alpha,
+    runs, metrics: {metric: summary_stats}}] (one point per label and α, seeds pooled, by label then α),
+    de_maddpg: [{label, runs, metrics}]}. Numbers are the final evaluation's per-seed values."""
+    single = [g for g in groups if not g.multi and not g.config.env]
+    rows = []
+    for task in dict.fromkeys(alpha_free_task(g.config) for g in single):
+        entangled = [g for g in single if g.config.algo in ENTANGLED and alpha_free_task(g.config) == task
+                     and run_alpha(g.config) is not None]
+        if len({run_alpha(g.config) for g in entangled}) < 2:
+            continue
+        points: dict[tuple[str, float], list[Group]] = {}
+        for g in entangled:
+            points.setdefault((g.label, run_alpha(g.config)), []).append(g)
+        maddpg = [{"label": label, "alpha": alpha, "runs": sum(len(g.runs) for g in members), "metrics": _stats(members)}
+                  for (label, alpha), members in sorted(points.items())]
+        de = [{"label": g.label + (f" [alpha={g.config.alpha}]" if g.config.alpha is not None else ""),
+               "runs": len(g.runs), "metrics": _stats([g])}
+              for g in single if g.config.algo in DISENTANGLED and alpha_free_task(g.config) == task]
+        rows.append({"task": task, "default_alpha": float(DEFAULTS[entangled[0].config.scenario].alpha),
+                     "maddpg": maddpg, "de_maddpg": de})
+    return rows
+
+
+def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> list[str]:
+    """The "The α question" section (nothing when no task has MADDPG runs at two α)."""
+    if not rows:
+        return []
+    lines = ["## The α question", "",
+             "MADDPG learns one critic of the entangled reward r = α r_g + (1 − α) r_l; DE-MADDPG learns r_g and r_l "
+             "with separate critics and has no α. Final evaluation (as in Tables I–II), mean ± 95% t half-width over "
+             "seeds; the figure shows each seed as a dot and every DE-MADDPG experiment as a horizontal band "
+             "(mean ± 95% CI).", ""]
+    images = dict(figures)
+    for row in rows:
+        body = [[p["label"], f"{p['alpha']:g}" + (" (default)" if p["alpha"] == row["default_alpha"] else ""),
+                 str(len(p["metrics"][METRICS[0]]["per_seed"]))] + [stat_text(p["metrics"][m]) for m in METRICS]
+                for p in row["maddpg"]]
+        body += [[d["label"], "— (none)", str(len(d["metrics"][METRICS[0]]["per_seed"]))]
+                 + [stat_text(d["metrics"][m]) for m in METRICS] for d in row["de_maddpg"]]
+        lines += [f"**{row['task']}**", ""] + md_table(
+            ["experiment", "α", "seeds"] + [m.replace("_", " ") for m in METRICS], body) + [""]
+        if row["task"] in images:
+            names = images[row["task"]]
+            lines += [f"![α on {row['task']}]({names[0]}) ([svg]({names[1]}))", ""]
+    return lines
+
+
+def alpha_figure(row: dict):
+    """Two panels (global, local return) against α: MADDPG's mean ± 95% t CI and seeds, DE-MADDPG as bands."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    labels = list(dict.fromkeys(p["label"] for p in row["maddpg"]))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, metric in zip(axes, METRICS):
+        for i, label in enumerate(labels):
+            points = [p for p in row["maddpg"] if p["label"] == label]
+            alphas = np.array([p["alpha"] for p in points])
+            means = np.array([np.nan if p["metrics"][metric]["mean"] is None else p["metrics"][metric]["mean"] for p in points])
+            halves = np.array([p["metrics"][metric]["ci95"] or 0.0 for p in points])
+            colour = colours[i % len(colours)]
+            ax.errorbar(alphas, means, yerr=halves, color=colour, marker="o", capsize=4, label=f"{label} (mean ± 95% CI)")
+            for p in points:
+                seeds = [v for v in p["metrics"][metric]["per_seed"] if v is not None]
+                ax.plot([p["alpha"] + 0.015] * len(seeds), seeds, "o", ms=3, alpha=0.5, color=colour,
+                        label=f"_{label} seeds")  # beside the error bar, not hidden behind its mean
+        for j, d in enumerate(row["de_maddpg"]):
+            stats = d["metrics"][metric]
+            if stats["mean"] is None:
+                continue
+            colour = colours[(len(labels) + j) % len(colours)]
+            ax.axhline(stats["mean"], color=colour, lw=1.5, label=f"{d['label']} (no α)")
+            if stats["ci95"] is not None:
+                ax.axhspan(stats["mean"] - stats["ci95"], stats["mean"] + stats["ci95"], color=colour, alpha=0.15, lw=0)
+        ax.axvline(row["default_alpha"], color="0.5", lw=0.8, ls=":", label="_default α")
+        ax.set_xlabel("α (weight of the global reward in MADDPG's reward)")
+        ax.set_ylabel(f"{metric.replace('_', ' ')} (final evaluation)")
+        ax.set_xlim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{row['task']}: the α question (MADDPG: mean ± 95% t CI, dots: seeds; DE-MADDPG: band = "
+                 f"mean ± 95% t CI; dotted: the scenario's default α = {row['default_alpha']:g})", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_alpha(rows: list[dict], out_dir: str) -> list[tuple[str, list[str]]]:
+    """alpha__<task>.png/.svg of every row: [(task, [png, svg])]."""
+    import matplotlib.pyplot as plt
+
+    written = []
+    for row in rows:
+        fig = alpha_figure(row)
+        written.append((row["task"], save_figure(fig, out_dir, f"alpha__{slug(row['task'])}")))
+        plt.close(fig)
+    return written
+
+
+__all__ = ["DISENTANGLED", "ENTANGLED", "alpha_figure", "alpha_free_task", "alpha_markdown", "alpha_rows", "plot_alpha",
+           "run_alpha"]

@@ -1,0 +1,76 @@
+"""marl_eval.json: the report's runs in the raw-data format of InstaDeep's marl-eval (what Mava's and
+BenchMARL's JSON loggers write and `marl_eval.utils.data_processing_utils.data_process_pipeline` reads):
+
+    {env_name: {task_name: {algorithm_name: {"seed_<k>": {
+        "step_<i>": {"step_count": int, "global_return": [float], "local_return": [float]},
+        ...,
+        "absolute_metrics": {"global_return": [float], "local_return": [float]}}}}}}
+
+env_name is "vip_protection", task_name the report's task (its column, a multi-scenario run's
+scenarios joined with +), algorithm_name the experiment's label (its row) with its commas written as
+semicolons (marl-eval refuses commas in algorithm names). seed_<k> counts the
+group's seeds from 0 in the order the report pools them (run directories sorted, each run's seeds in
+turn: the rows of its curves); step_<i> counts that seed's rows of metrics.csv from 0 in episode order,
+step_count being env_steps (per seed), and each metric a one-element list: the periodic evaluation's
+mean over its episodes (no elapsed_time: marl-eval's DiagnoseData wants the same metrics in every step
+and in absolute_metrics). absolute_metrics, the
+last key of a seed as marl-eval expects, is the final evaluation of that seed (final_eval.json, the
+numbers of Tables I–II). Non-finite values are written as null.
+
+marl-eval aggregates only where every algorithm of an environment has the same tasks, seeds and
+steps; groups that differ in those are written as they are.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+
+from demaddpg.tools.report.config import METRICS
+from demaddpg.tools.report.runs import Group
+
+ENV_NAME = "vip_protection"
+FILE = "marl_eval.json"
+
+
+def _value(text) -> float | None:
+    value = float(text)
+    return value if math.isfinite(value) else None
+
+
+def run_seeds(path: str, final: dict) -> list[dict]:
+    """One marl-eval seed entry per seed of the run directory at `path` (its final_eval.json `final`)."""
+    with open(os.path.join(path, "metrics.csv")) as f:
+        rows = sorted(csv.DictReader(f), key=lambda r: (int(r["seed"]), int(r["episode"])))
+    seeds = []
+    for s, values in enumerate(zip(*(final[m]["per_seed"] for m in METRICS))):
+        steps = [r for r in rows if int(r["seed"]) == s]
+        entry = {f"step_{i}": {"step_count": int(r["env_steps"]), **{m: [_value(r[m])] for m in METRICS}}
+                 for i, r in enumerate(steps)}
+        entry["absolute_metrics"] = {m: [None if v is None else _value(v)] for m, v in zip(METRICS, values)}
+        seeds.append(entry)
+    return seeds
+
+
+def algorithm_name(group: Group) -> str:
+    """The group's label with commas as semicolons: `de_maddpg+td3+per [clip_local_targets=True; global_n_step=5]`."""
+    return group.label.replace(",", ";")
+
+
+def marl_eval_data(groups: list[Group]) -> dict:
+    """The marl-eval raw-data dictionary of the groups (see the module's docstring)."""
+    tasks: dict[str, dict] = {}
+    for g in groups:
+        seeds = [entry for run in g.runs for entry in run_seeds(run.path, run.final)]
+        tasks.setdefault(g.task, {})[algorithm_name(g)] = {f"seed_{k}": entry for k, entry in enumerate(seeds)}
+    return {ENV_NAME: tasks}
+
+
+def marl_eval_text(groups: list[Group]) -> str:
+    """marl_eval.json's text (strict JSON: no NaN)."""
+    return json.dumps(marl_eval_data(groups), allow_nan=False) + "\n"
+
+
+__all__ = ["ENV_NAME", "FILE", "algorithm_name", "marl_eval_data", "marl_eval_text", "run_seeds"]
