@@ -140,5 +140,5 @@ def improvement_interval(x: np.ndarray, y: np.ndarray, reps: int, seed: int) -> 
     return float(point["x,y"][0]), float(interval["x,y"][0, 0]), float(interval["x,y"][1, 0])
 
 
-__all__ = ["bootstrap_band", "ci_verdict", "improvement_interval", "iqm_interval", "mean_and_band", "normal_mean_ci", "paired_stats",
-           "rliable_modules", "seeded_numpy_global", "summary_stats", "t_half_width"]
+__all__ = ["bootstrap_band", "ci_verdict", "improvement_interval", "iqm_interval", "mean_and_band", "normal_mean_ci",
+           "paired_stats", "rliable_modules", "seeded_numpy_global", "summary_stats", "t_half_width"]

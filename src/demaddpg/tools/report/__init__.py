@@ -34,7 +34,8 @@ marl_eval.json (the runs in the raw-data JSON of InstaDeep's marl-eval).
 Modules: `config` (the options, `ReportConfig`), `runs` (reading and grouping run directories),
 `tables` (Tables I–V: Markdown, LaTeX, JSON), `figures` (curves, stability), `aggregates` (rliable's
 IQM and probability of improvement), `paired` (the baselines and between-experiment sections),
-`alpha` (the α question), `marl_eval` (marl_eval.json), `document` (report.md, report.json, tables.tex). Every interval comes from `demaddpg.stats`.
+`alpha` (the α question), `marl_eval` (marl_eval.json), `document` (report.md, report.json, tables.tex).
+Every interval comes from `demaddpg.stats`.
 """
 
 from demaddpg.tools.report.config import ReportConfig
