@@ -12,8 +12,9 @@ import pytest
 
 from demaddpg.algos import de_maddpg
 from demaddpg.algos.common import central_inputs, first_twin
-from demaddpg.algos.networks import EntityCritic, critic_apply, observation_entities
-from demaddpg.envs import make, observe
+from demaddpg.algos.networks import EntityCritic, critic_apply
+from demaddpg.envs import ObservationLayout, make, observe
+from demaddpg.envs.line_of_sight import observation_entities
 from demaddpg.training.config import TrainConfig, resolve
 from demaddpg.training.loop import make_trainer
 from demaddpg.training.schedule import algo_spec, make_plan
@@ -51,8 +52,8 @@ def test_the_entities_are_the_states_positions_around_the_vip():
 def entity_setup(distances: bool = True):
     env, state = moved_state(3)
     p = env.params
-    model = EntityCritic(num_agents=p.num_guards, obs_dim=p.obs_dim, action_dim=2, num_visible=p.num_visible,
-                         hidden=(16, 16), distances=distances)
+    model = EntityCritic(num_agents=p.num_guards, obs_dim=p.obs_dim, action_dim=2,
+                         layout=ObservationLayout(p.num_guards, p.num_visible), hidden=(16, 16), distances=distances)
     obs = observe(p, state)
     actions = jax.random.uniform(jax.random.key(9), (p.num_guards, 2), minval=-1, maxval=1)
     params = model.init(jax.random.key(0), jnp.zeros((p.num_guards * (p.obs_dim + 2),)))
@@ -85,7 +86,7 @@ def test_the_visible_bystanders_order_does_not_matter_and_their_places_do():
 
 
 def test_a_wrong_layout_is_refused():
-    model = EntityCritic(num_agents=4, obs_dim=33, action_dim=2, num_visible=5, hidden=(8,))
+    model = EntityCritic(num_agents=4, obs_dim=33, action_dim=2, layout=ObservationLayout(4, 5), hidden=(8,))
     with pytest.raises(ValueError, match="obs_dim 8 \\+ 4\\*5 \\+ 2\\*\\(4-1\\) = 34, got 33"):
         model.init(jax.random.key(0), jnp.zeros((4 * 35,)))
 

@@ -139,3 +139,17 @@ def test_the_probe_fits_the_entity_networks_and_reports_the_ceiling(tmp_path):
         run_probe(Probe(networks=("attention",)))
     with pytest.raises(ValueError, match="mlp network only"):
         run_probe(Probe(networks=("entity",), standardise=True, train_episodes=2, test_episodes=2))
+
+
+def test_the_probe_fits_the_line_of_sight_network():
+    from demaddpg.algos.networks import LineOfSightCritic
+    from demaddpg.envs import ObservationLayout
+    from demaddpg.tools.research.probe import probe_model
+
+    p = make("shopping_mall", threat_radius=0.5).params
+    model = probe_model("los", (8,), p)
+    assert isinstance(model, LineOfSightCritic) and model.action_dim == 0
+    assert model.layout == ObservationLayout(4, 5, contact=0.1, radius=0.5)
+    result = run_probe(Probe(hidden=("8x8",), networks=("los",), train_episodes=20, test_episodes=10, steps=5,
+                             batch_size=64, ceiling_sigmas=()))
+    assert set(result["networks"]) == {"los 8x8"} and np.isfinite(result["networks"]["los 8x8"]["test"]["r2"])

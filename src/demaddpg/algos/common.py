@@ -12,12 +12,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from demaddpg.algos.networks import MLP, EntityCritic, Params, actor_apply, critic_apply, init_stacked
+from demaddpg.algos.networks import (
+    MLP, EntityCritic, FeatureMLP, LineOfSightCritic, Params, actor_apply, critic_apply, init_stacked,
+)
+
+GLOBAL_CRITIC_NETWORKS = ("mlp", "entity", "los")
+"""de_maddpg's global critic networks: the paper's MLP, `EntityCritic`, `LineOfSightCritic`."""
+ACTOR_FEATURES = ("none", "los")
+"""What the actors read besides their observation: nothing (the paper), or `layout.own_features` (`FeatureMLP`)."""
 
 
 @dataclass(frozen=True)
@@ -57,9 +65,14 @@ class AlgoSpec:
     local_target_range: tuple[float, float] | None = None
     """de_maddpg: (low, high) that the local critics' TD targets are clipped to; None: not clipped (the paper)."""
     global_critic: str = "mlp"
-    """de_maddpg: network of the global critic, mlp (the paper) or entity (`EntityCritic`)."""
+    """de_maddpg: network of the global critic, mlp (the paper), entity (`EntityCritic`) or los (`LineOfSightCritic`)."""
     num_visible: int = 0
-    """Bystanders in each observation (the built-in layout), read by the entity critic."""
+    """Bystanders in each observation (the built-in layout: `layout.num_visible`; 0 without a layout)."""
+    actor_features: str = "none"
+    """What the actors read besides their observation: none (the paper) or los (`FeatureMLP` with `layout`)."""
+    layout: Any = None
+    """The environment's reader of the observation (`envs.ObservationLayout`, hashable, equal by value),
+    handed in by whoever builds the spec; needed by the entity and los critics and the los actor features."""
 
     @property
     def centralised(self) -> bool:
@@ -75,8 +88,18 @@ class AlgoSpec:
         """A phase is `rounds` repetitions of (critic_steps/rounds critic steps, actor_steps/rounds actor steps)."""
         return math.gcd(self.critic_steps, self.actor_steps)
 
+    def _layout(self, what: str):
+        if self.layout is None:
+            raise ValueError(f"{what} reads the observation's layout: build the AlgoSpec with layout= "
+                             "(envs.observation_layout(env) for the built-in scenarios)")
+        return self.layout
+
     @property
-    def actor_model(self) -> MLP:
+    def actor_model(self) -> MLP | FeatureMLP:
+        if self.actor_features == "los":
+            return FeatureMLP(hidden=self.hidden, out=self.action_dim, layout=self._layout("actor_features='los'"))
+        if self.actor_features != "none":
+            raise ValueError(f"unknown actor_features {self.actor_features!r}; valid: {', '.join(ACTOR_FEATURES)}")
         return MLP(hidden=self.hidden, out=self.action_dim)
 
     @property
@@ -84,11 +107,15 @@ class AlgoSpec:
         return MLP(hidden=self.hidden, out=1)
 
     @property
-    def global_critic_model(self) -> MLP | EntityCritic:
+    def global_critic_model(self) -> MLP | EntityCritic | LineOfSightCritic:
         """de_maddpg's global critic network (the baselines' centralised critics are `critic_model`)."""
+        shape = dict(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim, hidden=self.hidden)
         if self.global_critic == "entity":
-            return EntityCritic(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim,
-                                num_visible=self.num_visible, hidden=self.hidden)
+            return EntityCritic(**shape, layout=self._layout("global_critic='entity'"))
+        if self.global_critic == "los":
+            return LineOfSightCritic(**shape, layout=self._layout("global_critic='los'"))
+        if self.global_critic != "mlp":
+            raise ValueError(f"unknown global_critic {self.global_critic!r}; valid: {', '.join(GLOBAL_CRITIC_NETWORKS)}")
         return self.critic_model
 
     @property
@@ -211,7 +238,7 @@ def apply_per_agent(spec: AlgoSpec, critics: Params, inputs: jax.Array) -> jax.A
     return jax.vmap(jax.vmap(apply, in_axes=(0, None)), in_axes=(0, 0))(critics, inputs)
 
 
-def apply_twins(model: MLP | EntityCritic, critic: Params, inputs: jax.Array) -> jax.Array:
+def apply_twins(model: MLP | EntityCritic | LineOfSightCritic, critic: Params, inputs: jax.Array) -> jax.Array:
     """One (twin) critic network on shared inputs. critic: [K], inputs: [..., D] -> q: [K, ...]."""
     return jax.vmap(lambda p: critic_apply(model, p, inputs))(critic)
 

@@ -118,10 +118,10 @@ def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.
     Agent i's joint input differs from the minibatch's only in a_i and the first layer is linear,
     so for the MLP its first pre-activation is the minibatch's plus (own_i − a_i) W_{a_i}: one
     first-layer product serves all N agents instead of N products on N joint inputs. The entity
-    critic is applied to the N joint inputs.
+    and los critics are applied to the N joint inputs.
     """
     critic = first_twin(learner.global_critic)
-    if spec.global_critic == "entity":
+    if spec.global_critic != "mlp":
         joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
         n = spec.num_agents
         obs = jnp.broadcast_to(batch.obs, (n,) + batch.obs.shape)

@@ -1,5 +1,13 @@
-"""The one network module: MLP actors and critics, the relational global critic
-(`EntityCritic`, `--global-critic entity`), initialised stacked on leading axes.
+"""The one network module: MLP actors and critics, the relational global critics (`EntityCritic`,
+`--global-critic entity`; `LineOfSightCritic`, `--global-critic los`), the actor that reads features
+(`FeatureMLP`, `--actor-features los`), initialised stacked on leading axes.
+
+Nothing here knows the environment: the networks that read the observation's structure are handed
+its `layout` (`envs.line_of_sight.ObservationLayout` for the built-in scenarios), an object with
+`check(obs_dim, who)` (ValueError for another observation size), `entities(obs [..., N, O])` (the
+guards', bystanders' and VIP's positions and velocities around the VIP), `pair_features(obs [..., N, O])
+-> [..., N, M, F]`, `bystander_features(obs [..., N, O]) -> [..., M, F_b]` and
+`own_features(obs_i [..., O]) -> [..., M·F]`.
 
 Per-agent (and twin) networks are a single parameter pytree with leading axes `[N]` or `[N, K]`;
 they are applied with `jax.vmap`, never looped in Python. Initialisation follows SPEC §2:
@@ -8,19 +16,41 @@ Xavier-normal weights, zero biases, and the target critics' output layer drawn U
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from demaddpg.envs.physics import safe_norm
-from demaddpg.envs.scenarios import observation_size
-
 Params = Any
+
+
+class ObservationReader(Protocol):
+    """What the layout-reading networks are handed about the observation (see the module docstring)."""
+
+    def check(self, obs_dim: int, who: str = ...) -> None: ...
+    def entities(self, obs: jax.Array) -> dict[str, jax.Array]: ...
+    def pair_features(self, obs: jax.Array) -> jax.Array: ...
+    def bystander_features(self, obs: jax.Array) -> jax.Array: ...
+    def own_features(self, obs: jax.Array) -> jax.Array: ...
+
+
+def safe_norm(x: jax.Array, axis: int = -1, keepdims: bool = False) -> jax.Array:
+    """Euclidean norm whose gradient is finite at 0 (the plain one is NaN there)."""
+    sq = jnp.sum(x * x, axis=axis, keepdims=keepdims)
+    positive = sq > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
 
 TARGET_OUTPUT_INIT = 0.01
 """Target critics' output layer is drawn U(-0.01, 0.01) (SPEC §2), so early bootstrap targets ≈ r."""
+
+
+def _mlp_layers(x: jax.Array, hidden: Sequence[int], out: int) -> jax.Array:
+    """The layers of `MLP` (called inside a compact module, whose parameters they become)."""
+    init = nn.initializers.xavier_normal()
+    for i, width in enumerate(hidden):
+        x = nn.relu(nn.Dense(width, kernel_init=init, name=f"hidden_{i}")(x))
+    return nn.Dense(out, kernel_init=init, name="output")(x)
 
 
 class MLP(nn.Module):
@@ -31,31 +61,29 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        init = nn.initializers.xavier_normal()
-        for i, width in enumerate(self.hidden):
-            x = nn.relu(nn.Dense(width, kernel_init=init, name=f"hidden_{i}")(x))
-        return nn.Dense(self.out, kernel_init=init, name="output")(x)
+        return _mlp_layers(x, self.hidden, self.out)
 
 
-def observation_entities(obs: jax.Array, num_visible: int) -> dict[str, jax.Array]:
-    """The entities around the VIP in a joint observation of the built-in layout (`envs.core.observe`).
+class FeatureMLP(nn.Module):
+    """`MLP` on one agent's observation with the layout's own features appended, `(o_i, own_features(o_i))`
+    (`--actor-features los`: the guard's line-of-sight features to every bystander it sees). Same
+    parameter names as `MLP`; its first layer has `layout.own_features`' extra rows.
 
-    obs: [..., N, O] -> guard_pos, guard_vel: [..., N, 2] (positions relative to the VIP);
-    bystander_pos, bystander_vel: [..., M, 2] (the M visible ones, relative to the VIP, as guard 0
-    sees them: every guard sees the same M); vip_pos, vip_vel: [..., 2] (absolute).
+    Shape legend: O observation size, F' own-feature size.
     """
-    m = num_visible
-    vip_rel = obs[..., 4:6]  # V - g_i (obs: own velocity, own position, VIP relative, VIP velocity, bystanders, guards)
-    near = obs[..., 0, 8:8 + 4 * m].reshape(obs.shape[:-2] + (m, 4))  # k_j - g_0, velocity of k_j
-    return {
-        "guard_pos": -vip_rel, "guard_vel": obs[..., 0:2],
-        "bystander_pos": near[..., 0:2] - vip_rel[..., 0:1, :], "bystander_vel": near[..., 2:4],
-        "vip_pos": obs[..., 0, 2:4] + vip_rel[..., 0, :], "vip_vel": obs[..., 0, 6:8],
-    }
+
+    hidden: Sequence[int]
+    out: int
+    layout: ObservationReader
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        self.layout.check(x.shape[-1], "FeatureMLP")
+        return _mlp_layers(jnp.concatenate([x, self.layout.own_features(x)], axis=-1), self.hidden, self.out)
 
 
 class EntityCritic(nn.Module):
-    """A relational critic over the built-in scenarios' observation layout (`envs.core.observe`).
+    """A relational critic over an observation layout of entities around a VIP (`layout.entities`).
 
     It reads the same flat input as the MLP critic, `(o_1..o_N, a_1..a_N[, g])` (or the joint
     observation alone with `action_dim = 0`), and rebuilds entities around the VIP: guard i
@@ -74,19 +102,18 @@ class EntityCritic(nn.Module):
     num_agents: int
     obs_dim: int
     action_dim: int
-    num_visible: int
     hidden: Sequence[int]
+    layout: ObservationReader
+    """The environment's reader of the observation (`envs.ObservationLayout` for the built-in scenarios)."""
     distances: bool = True
     """Give the pair network the three distances of a pair besides its displacements."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        n, o, a, m = self.num_agents, self.obs_dim, self.action_dim, self.num_visible
-        if o != observation_size(n, m):
-            raise ValueError(f"EntityCritic needs the built-in observation layout: obs_dim 8 + 4*{m} + 2*({n}-1) = "
-                             f"{observation_size(n, m)}, got {o}")
+        n, o, a = self.num_agents, self.obs_dim, self.action_dim
+        self.layout.check(o, "EntityCritic")
         lead = x.shape[:-1]
-        e = observation_entities(x[..., :n * o].reshape(lead + (n, o)), m)
+        e = self.layout.entities(x[..., :n * o].reshape(lead + (n, o)))
         actions = x[..., n * o:n * (o + a)].reshape(lead + (n, a))
         guard_pos, bystander_pos = e["guard_pos"], e["bystander_pos"]
         guard = jnp.concatenate([guard_pos, e["guard_vel"], actions], axis=-1)  # [..., N, 2+2+A]
@@ -119,6 +146,57 @@ class EntityCritic(nn.Module):
         per_bystander = mlp(pooled, "bystander", (width,)).sum(axis=-2)  # [..., H]
         guards = mlp(guard, "guard", (width,)).sum(axis=-2)  # [..., H]
         h = mlp(jnp.concatenate([per_bystander, guards, context], axis=-1), "head", tuple(self.hidden))
+        return nn.Dense(1, kernel_init=init, name="output")(h)
+
+
+class LineOfSightCritic(nn.Module):
+    """A global critic that reads the line-of-sight features of every (guard, visible bystander) pair
+    (`layout.pair_features`: the guard's offset from the bystander's line of sight to the VIP, its
+    projection along it, its ellipse coordinate of the `center` rule, the bystander's attack chance and
+    distance, the move onto the line), `--global-critic los`.
+
+    One shared MLP reads each pair's features with that guard's action; the pairs of a bystander are
+    pooled over the guards (mean and max: whether *any* guard blocks it) and read with the bystander's
+    own features (`layout.bystander_features`: its attack chance and distance) by a second MLP, whose
+    terms are summed over the bystanders (the residual threat is a product over bystanders, so its
+    logarithm is a sum). Beside it, an MLP reads the flat
+    input as the paper's critic does, `(o_1..o_N, a_1..a_N[, g])`, so nothing of what the MLP critic
+    sees is lost; a last MLP reads both. With `action_dim = 0` it reads the joint observation alone.
+
+    Shape legend: N guards, M visible bystanders, F pair features, H width.
+    """
+
+    num_agents: int
+    obs_dim: int
+    action_dim: int
+    hidden: Sequence[int]
+    layout: ObservationReader
+    """The environment's reader of the observation (`envs.ObservationLayout` for the built-in scenarios)."""
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        n, o, a = self.num_agents, self.obs_dim, self.action_dim
+        self.layout.check(o, "LineOfSightCritic")
+        lead = x.shape[:-1]
+        pairs = self.layout.pair_features(x[..., :n * o].reshape(lead + (n, o)))  # [..., N, M, F]
+        m = pairs.shape[-2]
+        actions = x[..., n * o:n * (o + a)].reshape(lead + (n, 1, a))
+        pair_in = jnp.concatenate([pairs, jnp.broadcast_to(actions, lead + (n, m, a))], axis=-1)
+
+        init = nn.initializers.xavier_normal()
+        width = self.hidden[0]
+
+        def mlp(h, name, widths):
+            for i, w in enumerate(widths):
+                h = nn.relu(nn.Dense(w, kernel_init=init, name=f"{name}_{i}")(h))
+            return h
+
+        per_pair = mlp(pair_in, "pair", (width, width))  # [..., N, M, H]
+        bystander = self.layout.bystander_features(x[..., :n * o].reshape(lead + (n, o)))  # [..., M, F_b]
+        pooled = jnp.concatenate([per_pair.mean(axis=-3), per_pair.max(axis=-3), bystander], axis=-1)
+        per_bystander = mlp(pooled, "bystander", (width, width)).sum(axis=-2)  # [..., H]
+        joint = mlp(x, "joint", tuple(self.hidden))  # [..., H]
+        h = mlp(jnp.concatenate([per_bystander, joint], axis=-1), "head", (width,))
         return nn.Dense(1, kernel_init=init, name="output")(h)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from demaddpg.envs.core import ACTION_SPACES, Done, Env, EnvState, Reward, entangled_reward, local_reward, observe
 from demaddpg.envs.factory import make, make_multi
+from demaddpg.envs.line_of_sight import PAIR_FEATURES, ObservationLayout, observation_layout
 from demaddpg.envs.rollout import evaluate_policy
 from demaddpg.envs.scenarios import DEFAULTS, SCENARIOS, ScenarioParams, scenario_params
 
@@ -23,7 +24,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "ACTION_SPACES", "Done", "Env", "EnvState", "Reward", "SCENARIOS", "DEFAULTS", "ScenarioParams",
-    "entangled_reward", "evaluate_policy", "local_reward", "make", "make_multi", "observe", "parallel_env",
-    "scenario_params",
+    "ACTION_SPACES", "Done", "Env", "EnvState", "ObservationLayout", "PAIR_FEATURES", "Reward", "SCENARIOS",
+    "DEFAULTS", "ScenarioParams", "entangled_reward", "evaluate_policy", "local_reward", "make", "make_multi",
+    "observation_layout", "observe", "parallel_env", "scenario_params",
 ]

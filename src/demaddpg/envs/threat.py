@@ -11,6 +11,10 @@ import jax.numpy as jnp
 from demaddpg.envs.physics import safe_norm
 
 OCCLUSION_RULES = ("center", "body")
+CENTER_RTOL = 0.01
+"""`center` rule: relative tolerance of `isclose(|k-V|, |g-V| + |k-g|)` (on the right-hand side, as numpy's)."""
+CENTER_ATOL = 1e-8
+"""`center` rule: absolute tolerance of that `isclose` (numpy's default)."""
 
 
 def attack_chance(d: jax.Array, *, contact: float = 0.1, radius: float = 0.4) -> jax.Array:
@@ -40,7 +44,7 @@ def blocked_by(
         g_to_v = safe_norm(guards - vip)  # [N]
         k_to_g = safe_norm(bystanders[:, None, :] - guards[None, :, :])  # [K, N]
         rhs = g_to_v[None, :] + k_to_g
-        on_line = jnp.abs(k_to_v[:, None] - rhs) <= 1e-8 + 0.01 * jnp.abs(rhs)
+        on_line = jnp.abs(k_to_v[:, None] - rhs) <= CENTER_ATOL + CENTER_RTOL * jnp.abs(rhs)
     else:
         seg = vip - bystanders  # [K, 2], from k to V
         seg_len2 = jnp.sum(seg * seg, axis=-1)  # [K]

@@ -20,7 +20,8 @@ ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
 SCHEDULES = ("per-episode", "interval")
 CRITIC_BALANCES = ("none", "value-scale", "grad-norm")
-GLOBAL_CRITICS = ("mlp", "entity")
+GLOBAL_CRITICS = ("mlp", "entity", "los")
+ACTOR_FEATURES = ("none", "los")
 
 PIE_EPISODES = 10_000
 """Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
@@ -108,8 +109,10 @@ class TrainConfig:
     """de_maddpg: scale of each critic in the actor objective: none (the paper: Q_g,1 + Q_l,i), value-scale (each divided by its minibatch spread), grad-norm (each divided by its mean action-gradient size)."""
     clip_local_targets: bool = False
     """de_maddpg: clip the local critics' TD targets to the returns their rewards allow, [−k/(1−γ), 0] for the built-in local reward ∈ {0, −1} per step summed over k = action_repeat steps (HER's target clipping; the paper: off; built-in scenarios only)."""
-    global_critic: Literal["mlp", "entity"] = "mlp"
-    """de_maddpg: network of the global critic: mlp (the paper: an MLP on the concatenated observations and actions) or entity (a relational network over guard-bystander pairs around the VIP, `networks.EntityCritic`; built-in scenarios only)."""
+    global_critic: Literal["mlp", "entity", "los"] = "mlp"
+    """de_maddpg: network of the global critic: mlp (the paper: an MLP on the concatenated observations and actions), entity (a relational network over guard-bystander pairs around the VIP, `networks.EntityCritic`) or los (a network over every guard's line-of-sight features to every visible bystander, pooled over guards and summed over bystanders, beside the paper's MLP, `networks.LineOfSightCritic`); entity and los: built-in scenarios only."""
+    actor_features: Literal["none", "los"] = "none"
+    """What every actor reads besides its observation: none (the paper) or los (its own line-of-sight features to each visible bystander, `envs.line_of_sight.PAIR_FEATURES`: offset from the bystander's line of sight to the VIP in half-widths of the center rule's ellipse, projection along it, ellipse coordinate, attack chance, distance, the move onto the line); built-in scenarios only."""
     global_n_step: int = 1
     """de_maddpg: n of the global critic's n-step TD target, summing r_g over up to n steps within the episode and the segment (the paper: 1; built-in scenarios only)."""
     policy_delay: int = 2
@@ -246,8 +249,18 @@ def resolve(config: TrainConfig) -> TrainConfig:
         raise ValueError("--guided-fraction needs the built-in scenarios (the greedy blocker reads their state)")
     if config.global_critic not in GLOBAL_CRITICS:
         raise ValueError(f"unknown global_critic {config.global_critic!r}; valid: {', '.join(GLOBAL_CRITICS)}")
-    if config.global_critic != "mlp" and (config.algo != "de_maddpg" or config.env):
-        raise ValueError("--global-critic applies to de_maddpg's global critic on the built-in scenarios only")
+    if config.global_critic != "mlp" and config.algo != "de_maddpg":
+        raise ValueError(f"--global-critic {config.global_critic} applies to de_maddpg's global critic only: "
+                         f"{config.algo} has no global critic")
+    if config.global_critic != "mlp" and config.env:
+        raise ValueError(f"--global-critic {config.global_critic} reads the built-in scenarios' observation layout "
+                         "(guards and bystanders around the VIP); an own environment (--env) has none")
+    if config.actor_features not in ACTOR_FEATURES:
+        raise ValueError(f"unknown actor_features {config.actor_features!r}; valid: {', '.join(ACTOR_FEATURES)}")
+    if config.actor_features != "none" and config.env:
+        raise ValueError(f"--actor-features {config.actor_features} reads the built-in scenarios' observation layout "
+                         "(the VIP and the visible bystanders relative to the guard); an own environment (--env) "
+                         "has none")
     if config.clip_local_targets and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--clip-local-targets applies to de_maddpg's local critics on the built-in scenarios only")
     if config.global_n_step < 1:
@@ -277,6 +290,10 @@ def resolve(config: TrainConfig) -> TrainConfig:
     if not config.scenario_list:
         raise ValueError(f"no scenario given; valid scenarios: {', '.join(SCENARIOS)}")
     env = make_env(config)  # validates the environment overrides
+    if config.global_critic != "mlp" or config.actor_features != "none":
+        from demaddpg.envs import observation_layout
+
+        observation_layout(env)  # one threat reach for every scenario
     if config.episodes is None and config.scenario_list == ("pie_in_the_face",):
         config = dataclasses.replace(config, episodes=PIE_EPISODES)
     return resolve_budget(config, env.max_steps)

@@ -23,8 +23,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 
 from demaddpg.algos.common import AlgoSpec
-from demaddpg.envs.scenarios import observation_size
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import TrainConfig, make_env
 
 
 @dataclass(frozen=True)
@@ -131,8 +130,21 @@ def per_beta(config: TrainConfig, plan: Plan, segment):
     return config.per_beta_start + (1.0 - config.per_beta_start) * jnp.minimum(1.0, episodes / config.per_beta_episodes)
 
 
-def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, action_dim: int, goal_dim: int) -> AlgoSpec:
-    """The static variant of a resolved config."""
+def needs_layout(config: TrainConfig) -> bool:
+    """Whether the config's networks read the built-in observation layout (entity or los critic, los actor features)."""
+    return config.global_critic != "mlp" or config.actor_features != "none"
+
+
+def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, action_dim: int, goal_dim: int,
+              layout=None) -> AlgoSpec:
+    """The static variant of a resolved config. The networks that read the observation's layout are
+    handed `layout` (default: `envs.observation_layout` of the config's environment, built here)."""
+    if layout is None and needs_layout(config):  # resolve refuses these options for an own env
+        from demaddpg.envs import observation_layout
+
+        layout = observation_layout(make_env(config))
+    if layout is not None:
+        layout.check(obs_dim, f"--global-critic {config.global_critic} / --actor-features {config.actor_features}")
     return AlgoSpec(
         algo=config.algo, num_agents=num_agents, obs_dim=obs_dim, action_dim=action_dim, goal_dim=goal_dim,
         hidden=tuple(config.hidden), twin=config.td3 or config.algo == "matd3", per=config.per, uvfa=config.uvfa,
@@ -140,8 +152,7 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         gamma=config.gamma, tau=config.tau, actor_lr=config.actor_lr, critic_lr=config.critic_lr,
         grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
         global_weight=config.global_weight, critic_balance=config.critic_balance,
-        global_critic=config.global_critic,
+        global_critic=config.global_critic, actor_features=config.actor_features, layout=layout,
         local_target_range=(-config.action_repeat / (1.0 - config.gamma), 0.0) if config.clip_local_targets else None,
-        # The entity critic is for the built-in layout only (resolve refuses own envs), whose size fixes M.
-        num_visible=(obs_dim - observation_size(num_agents, 0)) // 4 if config.global_critic == "entity" else 0,
+        num_visible=layout.num_visible if layout is not None else 0,
     )

@@ -25,8 +25,8 @@ import numpy as np
 import optax
 from flax import linen as nn
 
-from demaddpg.algos.networks import MLP, EntityCritic
-from demaddpg.envs import make, observe, threat
+from demaddpg.algos.networks import MLP, EntityCritic, LineOfSightCritic
+from demaddpg.envs import ObservationLayout, make, observe, threat
 from demaddpg.envs.heuristics import random_policy
 from demaddpg.envs.rollout import episode
 from demaddpg.training import rundir
@@ -46,7 +46,8 @@ class Probe:
     """Hidden layers of each network tried, e.g. 64x64 (the critic's) 256x256 512x512x512."""
     networks: tuple[str, ...] = ("mlp",)
     """Network classes tried with every `hidden`: mlp (the critic's), entity (`--global-critic entity`'s
-    relational network), entity-displacements (the same without the pairs' distances)."""
+    relational network), entity-displacements (the same without the pairs' distances), los
+    (`--global-critic los`'s network over the guards' line-of-sight features)."""
     train_episodes: int = 4000
     """Episodes of random goal actions whose states (25 each) are the training set."""
     test_episodes: int = 1000
@@ -133,7 +134,7 @@ def resolution_ceiling(p, states, blocked: jax.Array, sigmas: tuple[float, ...],
     return {f"{s:g}": score(np.asarray(smooth(p, states, s, key)), np.asarray(blocked)) for s in sigmas}
 
 
-NETWORKS = ("mlp", "entity", "entity-displacements")
+NETWORKS = ("mlp", "entity", "entity-displacements", "los")
 
 
 def probe_model(network: str, hidden: tuple[int, ...], params) -> nn.Module:
@@ -142,8 +143,11 @@ def probe_model(network: str, hidden: tuple[int, ...], params) -> nn.Module:
         raise ValueError(f"unknown network {network!r}; valid networks: {', '.join(NETWORKS)}")
     if network == "mlp":
         return MLP(hidden=hidden, out=1)
-    return EntityCritic(num_agents=params.num_guards, obs_dim=params.obs_dim, action_dim=0,
-                        num_visible=params.num_visible, hidden=hidden, distances=network == "entity")
+    shape = dict(num_agents=params.num_guards, obs_dim=params.obs_dim, action_dim=0, hidden=hidden,
+                 layout=ObservationLayout.of_scenario(params))
+    if network == "los":
+        return LineOfSightCritic(**shape)
+    return EntityCritic(**shape, distances=network == "entity")
 
 
 def fit(hidden: tuple[int, ...], x: np.ndarray, y: np.ndarray, steps: int, batch_size: int, lr: float,
@@ -206,7 +210,8 @@ def run_probe(p: Probe) -> dict:
     if any(s <= 0 for s in p.ceiling_sigmas):
         raise ValueError(f"ceiling_sigmas must be > 0, got {p.ceiling_sigmas}")
     if p.standardise and set(p.networks) - {"mlp"}:
-        raise ValueError("--standardise applies to the mlp network only: the entity networks read the observation's layout")
+        raise ValueError("--standardise applies to the mlp network only: the entity and los networks read the "
+                         "observation's layout")
     if p.standardise:
         mean, spread = x.mean(axis=0), x.std(axis=0) + 1e-6
         x, x_test = (x - mean) / spread, (x_test - mean) / spread
