@@ -13,12 +13,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session", autouse=True)
 def fast_compile():
-    """Tiny networks: XLA's optimisation passes cost far more than they save here.
-
-    Opt in per module with `pytestmark = pytest.mark.usefixtures("fast_compile")`.
-    """
+    """Tiny networks everywhere: XLA's optimisation passes cost far more than they save here (a cold
+    suite is mostly compilation). Tests still compare against values computed with full optimisation
+    (tests/data/update_golden.npz) within their float tolerances."""
     previous = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", True)
     yield

@@ -171,6 +171,7 @@ def test_goal_actions_and_the_greedy_guide_are_refused_together():
         make("shopping_mall", action_space="torque")
 
 
+@pytest.mark.slow  # trains and evaluates a run per option: minutes on 2 cores
 @pytest.mark.parametrize("overrides", [{"action_repeat": 5}, {"action_space": "goal"}], ids=["repeat", "goal"])
 def test_a_run_is_judged_against_scripted_policies_acting_with_forces_every_step(tmp_path, overrides):
     from demaddpg.training.evaluation import evaluate_run

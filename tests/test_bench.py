@@ -66,6 +66,7 @@ def test_matmul_flops_counts_scan_bodies_by_length_and_the_dearer_cond_branch():
     assert matmul_flops(jaxpr) == 3 * 2 * 4 * 5 * 5 + 2 * 4 * 5 * 7 + 2 * 2 * 4 * 5 * 3
 
 
+@pytest.mark.slow  # a benchmark: compiles every variant's phase
 def test_bench_updates_rows_and_phase_parts():
     from demaddpg.tools.bench.updates import UpdatesBench, bench_updates
 
@@ -81,6 +82,7 @@ def test_bench_updates_rows_and_phase_parts():
     assert [p["calls_per_phase"] for p in parts] == [4, 4, 4, 2, 2]  # the paper's 4 global, 2 local steps (E = 1)
 
 
+@pytest.mark.slow  # a benchmark: trains paper-sized chunks
 def test_bench_train_extrapolates_from_its_measured_chunks():
     from demaddpg.tools.bench.train import TrainBench, bench_train
 

@@ -99,6 +99,7 @@ def entity_spec():
                      env.goal_dim), env
 
 
+@pytest.mark.slow  # a jacobian through the relational critic: a minute to compile
 def test_the_actors_values_swap_in_each_agents_own_action_alone():
     spec, env = entity_spec()
     assert spec.num_visible == env.params.num_visible and isinstance(spec.global_critic_model, EntityCritic)
@@ -132,6 +133,7 @@ def optimised():
     jax.config.update("jax_disable_most_optimizations", previous)
 
 
+@pytest.mark.slow  # trains with the relational critic, optimised: a minute and a half
 def test_a_run_trains_with_the_entity_critic_and_the_option_is_checked(optimised):
     config = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                          buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,
@@ -148,3 +150,10 @@ def test_a_run_trains_with_the_entity_critic_and_the_option_is_checked(optimised
     for bad in (dict(algo="maddpg"), dict(global_critic="attention")):
         with pytest.raises(ValueError, match="global.critic"):
             make_trainer(dataclasses.replace(config, **bad))
+
+
+def test_the_entity_critic_is_refused_where_it_does_not_apply():
+    config = TrainConfig(algo="de_maddpg", global_critic="entity", episodes=8, batch_size=32, learning_starts=50)
+    for bad in (dict(algo="maddpg"), dict(global_critic="attention")):
+        with pytest.raises(ValueError, match="global.critic"):
+            resolve(dataclasses.replace(config, **bad))

@@ -57,6 +57,7 @@ def test_global_loss_bootstraps_from_the_n_step_target():
     assert GAMMA != 0.25
 
 
+@pytest.mark.slow  # compiles and trains an n-step trainer
 def test_trainer_stores_n_step_targets_and_trains():
     config = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                          buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,

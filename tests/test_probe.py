@@ -130,6 +130,7 @@ def test_the_ceiling_falls_as_the_resolution_coarsens_and_is_exact_at_a_fine_one
     assert 1.0 > ceiling["0.02"]["r2"] > ceiling["0.08"]["r2"]
 
 
+@pytest.mark.slow  # fits the relational networks: a minute
 def test_the_probe_fits_the_entity_networks_and_reports_the_ceiling(tmp_path):
     result = run_probe(Probe(hidden=("8x8",), networks=("mlp", "entity", "entity-displacements"), train_episodes=20,
                              test_episodes=10, steps=5, batch_size=64, ceiling_sigmas=(0.02,)))

@@ -193,6 +193,7 @@ def test_interrupted_unit_resumes_to_the_uninterrupted_result(local_sweep, tmp_p
     assert entry["attempts"] == 2 and entry["state"] == "done"
 
 
+@pytest.mark.slow  # trains the other units of the grid
 def test_a_failing_unit_is_recorded_and_the_others_go_on(tmp_path, monkeypatch, capsys):
     broken = SweepPreset(
         "broken", "a unit whose options no trainer accepts beside a good one (multi-scenario, vmapped seeds)",
@@ -279,6 +280,7 @@ def test_status_tells_running_failed_interrupted_and_pending_units(tmp_path):
     StatusFile(out).begin()
 
 
+@pytest.mark.slow  # minutes: a Ray instance starts and trains every unit again
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # Ray starts its processes by fork + exec
 def test_ray_backend_runs_the_same_units_to_the_same_results(local_sweep, tmp_path):
     ray = pytest.importorskip("ray")
