@@ -15,6 +15,7 @@ def test_scan_rollout_runs_every_env_every_step():
     assert int(scan_rollout(env, jax.random.key(0), 3, 60)) == 3 * 2
 
 
+@pytest.mark.slow  # a benchmark
 def test_bench_env_rows(capsys):
     rows = bench_env(scenarios=("pie_in_the_face",), num_envs=(1, 4), steps=30, repeats=1, pettingzoo_steps=30)
     assert [(r["loop"], r["num_envs"]) for r in rows] == [("jax scan", 1), ("jax scan", 4), ("pettingzoo", 1)]
@@ -35,6 +36,7 @@ def test_cli_bench_env(capsys):
     assert "| street | jax scan | 2 |" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # make demo's table and GIFs: a minute
 def test_demo_table_and_gifs(tmp_path, capsys):
     rows = demo(out_dir=tmp_path, episodes=8, scenarios=("pie_in_the_face",), gifs=True, train_episodes=0,
                 learned=tmp_path / "none")

@@ -223,6 +223,7 @@ def los_spec(**fields):
                      env.goal_dim), env
 
 
+@pytest.mark.slow  # a jacobian through the line-of-sight critic: minutes to compile on 2 cores
 def test_the_actors_values_of_the_los_critic_swap_in_each_agents_own_action_alone():
     spec, env = los_spec()
     assert spec.layout == observation_layout(env) and spec.num_visible == 5
@@ -283,6 +284,7 @@ def optimised():
     jax.config.update("jax_disable_most_optimizations", previous)
 
 
+@pytest.mark.slow  # trains with both options, optimised: minutes on 2 cores
 def test_a_run_trains_with_the_los_critic_and_the_los_actor_features(optimised):
     trainer = make_trainer(dataclasses.replace(BASE, global_critic="los", actor_features="los"))
     state = trainer.init(jax.random.key(0))
