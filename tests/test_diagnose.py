@@ -249,6 +249,7 @@ def test_run_without_params_or_bad_seed_raises(diagnosed, tmp_path):
         diagnose_run(diagnosed["run_dir"], episodes=2, seed_index=2)
 
 
+@pytest.mark.slow  # trains a baseline run of its own
 def test_baseline_agent_critics(tmp_path):
     """A centralised baseline (untrained maddpg): per-agent critics against the entangled return,
     ∇_{a_i} Q_i,1 by direct jax.grad, no global-critic sections."""

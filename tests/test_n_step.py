@@ -77,6 +77,7 @@ def test_trainer_stores_n_step_targets_and_trains():
         make_trainer(dataclasses.replace(config, algo="maddpg"))
 
 
+@pytest.mark.slow  # compiles a guided trainer
 def test_guided_segments_follow_the_greedy_blocker_with_the_same_noise():
     from demaddpg.envs import make
     from demaddpg.envs.heuristics import greedy_policy

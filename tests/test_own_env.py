@@ -175,6 +175,7 @@ def _plain(tree):
                                              else x), tree)
 
 
+@pytest.mark.slow  # trains an own-env run twice (test_train covers resuming the JAX loop)
 def test_own_env_run_resumes_exactly_and_trains_from_the_command_line(tmp_path, capsys):
     config = dataclasses.replace(SMALL, env="test_own_env:line_env", run_root=str(tmp_path))
     run_dir = train_run(config, max_chunks=1)

@@ -61,6 +61,7 @@ def test_scores_on_hand_worked_predictions():
     assert flat["r2"] == pytest.approx(1 - 0.03 / 0.0275, abs=1e-6)
 
 
+@pytest.mark.slow  # collects, fits and writes: compiles the whole probe
 def test_the_probe_end_to_end_writes_its_result(tmp_path):
     result = run_probe(Probe(hidden=("8x8",), train_episodes=20, test_episodes=10, steps=20, batch_size=64,
                              out=str(tmp_path)))

@@ -276,6 +276,7 @@ def test_training_time_table_in_minutes_lowest_bold(runs, tmp_path):
     assert cell(result, "V", "ddpg", "shopping_mall")["best"]  # 1 minute
 
 
+@pytest.mark.slow  # imports rliable and bootstraps
 def test_iqm_and_probability_of_improvement_equal_rliable_called_directly(runs, tmp_path):
     from rliable import library, metrics
 

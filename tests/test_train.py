@@ -220,9 +220,13 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     policy_dir = tmp_path / "learned"
     export_policy(run_dir, str(policy_dir), seed_indices=(1,))
     assert sorted(os.listdir(policy_dir)) == ["actors.msgpack", "config.json", "policy.json"]
-    one = evaluate_run(str(policy_dir), episodes=4)
-    assert one["seed_indices"] == [1]
-    assert one["policies"]["learned"]["global_return"]["per_seed"] == out["policies"]["learned"]["global_return"]["per_seed"][1:]
+    from demaddpg.training.policy import load_run_actors
+
+    one, whole = load_run_actors(str(policy_dir)), load_run_actors(run_dir)
+    assert one.seed_indices == (1,)
+    np.testing.assert_array_equal(jax.random.key_data(one.seed_keys), jax.random.key_data(whole.seed_keys[1:]))
+    for a, b in zip(jax.tree.leaves(one.seed(1)), jax.tree.leaves(whole.seed(1))):
+        np.testing.assert_array_equal(a, b)
     with pytest.raises(SystemExit, match=r"one of the seeds held \(1\), got 0"):
         main(["render", "--run", str(policy_dir), "--seed-index", "0", "--out", str(gif)])
     with pytest.raises(ValueError, match=r"seed_index must be in \[0, 2\), got 5"):
