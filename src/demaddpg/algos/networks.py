@@ -53,6 +53,13 @@ def _mlp_layers(x: jax.Array, hidden: Sequence[int], out: int) -> jax.Array:
     return nn.Dense(out, kernel_init=init, name="output")(x)
 
 
+def _named_relu_layers(h: jax.Array, name: str, widths: Sequence[int]) -> jax.Array:
+    """ReLU layers `<name>_0`, `<name>_1`, ... of a compact module's body (Xavier-normal kernels)."""
+    for i, w in enumerate(widths):
+        h = nn.relu(nn.Dense(w, kernel_init=nn.initializers.xavier_normal(), name=f"{name}_{i}")(h))
+    return h
+
+
 class MLP(nn.Module):
     """ReLU MLP with a linear output layer named `output`."""
 
@@ -122,11 +129,7 @@ class EntityCritic(nn.Module):
 
         init = nn.initializers.xavier_normal()
         width = self.hidden[0]
-
-        def mlp(h, name, widths):
-            for i, w in enumerate(widths):
-                h = nn.relu(nn.Dense(w, kernel_init=init, name=f"{name}_{i}")(h))
-            return h
+        mlp = _named_relu_layers
 
         # The pair layer reads (guard i, bystander j, k_j - g_i[, the three distances]); k_j - g_i is
         # linear in the two positions, so the layer's pre-activation is a guard term plus a bystander
@@ -185,11 +188,7 @@ class LineOfSightCritic(nn.Module):
 
         init = nn.initializers.xavier_normal()
         width = self.hidden[0]
-
-        def mlp(h, name, widths):
-            for i, w in enumerate(widths):
-                h = nn.relu(nn.Dense(w, kernel_init=init, name=f"{name}_{i}")(h))
-            return h
+        mlp = _named_relu_layers
 
         per_pair = mlp(pair_in, "pair", (width, width))  # [..., N, M, H]
         bystander = self.layout.bystander_features(x[..., :n * o].reshape(lead + (n, o)))  # [..., M, F_b]
