@@ -261,8 +261,8 @@ BASE = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2,
                                                                "observation layout.*own environment"),
     (dict(actor_features="los", env="somewhere.envs:make_env"), "actor-features los reads the built-in "
                                                                 "scenarios' observation layout.*own environment"),
-    (dict(actor_features="pixels"), "unknown actor_features 'pixels'; valid: none, los"),
-    (dict(global_critic="attention"), "unknown global_critic 'attention'; valid: mlp, entity, los"),
+    (dict(actor_features="pixels"), "actor_features must be one of none, los, got 'pixels'"),
+    (dict(global_critic="attention"), "global_critic must be one of mlp, entity, los, got 'attention'"),
 ])
 def test_options_that_do_not_apply_are_refused(bad, why):
     with pytest.raises(ValueError, match=why):

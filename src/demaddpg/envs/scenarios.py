@@ -10,6 +10,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
+from demaddpg.validation import (ANY, COUNT, FINITE, FINITE_POINTS, NON_NEGATIVE, POSITIVE, UNIT, Rule, check_fields,
+                                 closed, integers, one_of)
+
 Point = tuple[float, float]
 
 SCENARIOS = ("random_landmarks", "shopping_mall", "street", "pie_in_the_face")
@@ -137,30 +140,43 @@ class ScenarioParams:
         return len(self.landmarks) if self.landmarks is not None else self.num_landmarks
 
     def validate(self) -> "ScenarioParams":
+        """These parameters, checked: every field against its type and `FIELD_RULES`, then the fields together."""
         def bad(msg: str):
             raise ValueError(f"scenario {self.name!r}: {msg}")
 
-        if not 1 <= self.num_guards <= 32:
-            bad(f"num_guards must be in 1..32, got {self.num_guards}")
-        if self.num_bystanders < 1:
-            bad(f"num_bystanders must be >= 1, got {self.num_bystanders}")
-        if not 0 <= self.num_visible <= self.num_bystanders:
+        try:
+            check_fields(self, FIELD_RULES)
+        except ValueError as error:
+            bad(str(error))
+        if self.num_visible > self.num_bystanders:
             bad(f"num_visible must be in 0..num_bystanders={self.num_bystanders}, got {self.num_visible}")
-        if self.max_steps < 1:
-            bad(f"max_steps must be >= 1, got {self.max_steps}")
-        if self.behaviour not in BEHAVIOURS:
-            bad(f"unknown behaviour {self.behaviour!r}; valid: {', '.join(BEHAVIOURS)}")
-        if self.occlusion not in ("center", "body"):
-            bad(f"unknown occlusion rule {self.occlusion!r}; valid: center, body")
-        if self.layout not in ("random", "reference"):
-            bad(f"unknown layout {self.layout!r}; valid: random, reference")
         if self.landmark_count < 2 and (self.behaviour == "waypoint" or self.vip_start is None or self.vip_goal is None):
             bad("needs at least 2 landmarks (walkers and the landmark-based VIP route use them)")
         if self.bystander_start is not None and len(self.bystander_start) != self.num_bystanders:
             bad(f"bystander_start has {len(self.bystander_start)} positions, expected num_bystanders={self.num_bystanders}")
-        if not 0.0 <= self.alpha <= 1.0:
-            bad(f"alpha must be in [0, 1], got {self.alpha}")
+        if self.band_min > self.band_max:
+            bad(f"band_min ({self.band_min}) must be <= band_max ({self.band_max})")
         return self
+
+
+FIELD_RULES: dict[str, Rule] = {
+    "name": ANY, "behaviour": one_of(BEHAVIOURS), "alpha": UNIT, "landmarks": FINITE_POINTS,
+    "num_landmarks": NON_NEGATIVE, "landmarks_collide": ANY, "vip_start": FINITE_POINTS, "vip_goal": FINITE_POINTS,
+    "bystander_start": FINITE_POINTS, "layout": ANY, "num_guards": integers(1, 32), "num_bystanders": COUNT,
+    "num_visible": NON_NEGATIVE, "max_steps": COUNT, "terminate_on_goal": ANY,
+    "guard_size": POSITIVE, "vip_size": POSITIVE, "bystander_size": POSITIVE, "landmark_size": POSITIVE,
+    "guard_sensitivity": NON_NEGATIVE, "guard_start_radius": NON_NEGATIVE, "vip_force": NON_NEGATIVE,
+    "vip_max_speed": POSITIVE, "vip_stop_radius": NON_NEGATIVE, "bystander_max_speed": POSITIVE,
+    "walker_force": NON_NEGATIVE, "arrive_radius": NON_NEGATIVE, "walker_freeze_radius": NON_NEGATIVE,
+    "wait_limit": NON_NEGATIVE, "street_force": NON_NEGATIVE, "street_neighbour_radius": NON_NEGATIVE,
+    "street_noise": closed(0, 3.141593), "street_freeze_radius": NON_NEGATIVE, "attacker_force": NON_NEGATIVE,
+    "threat_radius": POSITIVE, "occlusion": ANY, "band_min": NON_NEGATIVE, "band_max": NON_NEGATIVE,
+    "damping": UNIT, "dt": POSITIVE, "contact_force": NON_NEGATIVE, "contact_margin": POSITIVE,
+}
+"""What each field allows beyond its type (a Literal's type is its choices). Sizes, speed limits, dt and the threat
+radius are positive; forces, radii and counts of things that may be absent non-negative; α and damping in [0, 1];
+positions finite. The bounds of one field by another (num_visible <= num_bystanders, band_min <= band_max) are
+checked in `validate`."""
 
 
 DEFAULTS: dict[str, ScenarioParams] = {
@@ -178,6 +194,20 @@ DEFAULTS: dict[str, ScenarioParams] = {
 }
 
 
+def _as_points(name: str, value, nesting: int):
+    """A list (of lists) of numbers as the tuple (of tuples) of floats a point field holds (ValueError if not)."""
+    def point(p):
+        if isinstance(p, (str, bytes)) or len(p) != 2 or any(isinstance(c, bool) for c in p):
+            raise TypeError
+        return (float(p[0]), float(p[1]))
+
+    try:
+        return point(value) if nesting == 1 else tuple(point(p) for p in value)
+    except (TypeError, ValueError):
+        what = "an (x, y) pair of numbers" if nesting == 1 else "a sequence of (x, y) pairs of numbers"
+        raise ValueError(f"environment option {name} must be {what}, got {value!r}") from None
+
+
 def scenario_params(scenario: str, **overrides) -> ScenarioParams:
     """The resolved parameters of `scenario` with `overrides` applied (checked, with clear errors)."""
     if scenario not in DEFAULTS:
@@ -193,12 +223,9 @@ def scenario_params(scenario: str, **overrides) -> ScenarioParams:
         params = dataclasses.replace(params, bystander_start=REFERENCE_BYSTANDERS)
         if scenario == "random_landmarks":
             params = dataclasses.replace(params, landmarks=REFERENCE_LANDMARKS)
-    for key in ("landmarks", "bystander_start"):
+    for key, nesting in (("landmarks", 2), ("bystander_start", 2), ("vip_start", 1), ("vip_goal", 1)):
         if overrides.get(key) is not None:
-            overrides[key] = tuple(tuple(float(c) for c in p) for p in overrides[key])
-    for key in ("vip_start", "vip_goal"):
-        if overrides.get(key) is not None:
-            overrides[key] = tuple(float(c) for c in overrides[key])
+            overrides[key] = _as_points(key, overrides[key], nesting)
     params = dataclasses.replace(params, **overrides)
     if "num_visible" not in overrides and params.num_visible > params.num_bystanders:
         params = dataclasses.replace(params, num_visible=params.num_bystanders)

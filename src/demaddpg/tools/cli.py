@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from typing import Annotated, Union
 
@@ -69,6 +70,7 @@ def _train_command(default: TrainConfig, args: list[str]):
     def train(
         config: Annotated[TrainConfig, tyro.conf.arg(name="")] = default,
         resume: str | None = None,
+        restart: bool = False,
         max_chunks: int | None = None,
     ) -> None:
         """Train an algorithm on a scenario, or on an own PettingZoo env (--env), and write its run directory.
@@ -78,7 +80,8 @@ def _train_command(default: TrainConfig, args: list[str]):
         run's own config.json, and the result equals an uninterrupted run's.
 
         Args:
-            resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress). A finished run (final_eval.json present) is left as it is.
+            resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress). A finished run (final_eval.json present) is left as it is; one with metrics but no loadable checkpoint is refused (see --restart).
+            restart: With --resume: train the run again from episode 0 with its config, moving its earlier files (metrics, checkpoint, TensorBoard) into RUN/set_aside/<time>/.
             max_chunks: Stop after this many chunks (of eval_every episodes) in this invocation, leaving a checkpoint to continue with --resume.
         """
         from demaddpg.training.loop import resume_run, train_run
@@ -86,6 +89,8 @@ def _train_command(default: TrainConfig, args: list[str]):
 
         try:
             if resume is None:
+                if restart:
+                    raise ValueError("--restart applies to a run given with --resume RUN_DIR")
                 print(train_run(config, max_chunks=max_chunks))
                 return
             given = _given_fields(args)
@@ -94,7 +99,7 @@ def _train_command(default: TrainConfig, args: list[str]):
                 print(f"{resume} is already finished (final_eval.json exists); nothing to resume")
                 return
             progress = config.progress if "progress" in given else None
-            print(resume_run(resume, max_chunks=max_chunks, progress_bar=progress))
+            print(resume_run(resume, max_chunks=max_chunks, progress_bar=progress, restart=restart))
         except ValueError as error:
             raise SystemExit(f"error: {error}")
 
@@ -315,6 +320,15 @@ def sweep(options: Annotated[SweepOptions, tyro.conf.arg(name="")] = SweepOption
 
 def main(args: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if args is None else args)
+    try:
+        _dispatch(args)
+    except BrokenPipeError:
+        # The reader of our stdout left (`demaddpg train --help | head`): stop quietly, as `cat` does.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0) from None
+
+
+def _dispatch(args: list[str]) -> None:
     tyro.extras.subcommand_cli_from_dict(
         {
             "train": _train_command(_preset_from_args(args if args[:1] == ["train"] else []), args),

@@ -259,9 +259,10 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
     """The trainer of a resolved own-env config (`config.episode_steps` set) on envs made by `env_fn()`
     (called S * E + 1 times: the training envs and one evaluation env)."""
-    from demaddpg.training.host_env import EnvInterface, evaluate_host, reset_seed, step_env
+    from demaddpg.training.host_env import EnvInterface, checked_factory, evaluate_host, reset_seed, step_env
 
     s_count, e_count, episode_steps = config.seeds, config.num_envs, config.episode_steps
+    env_fn = checked_factory(env_fn, config.env)
     envs = [env_fn() for _ in range(s_count * e_count)]
     eval_env = env_fn()
     interface = EnvInterface.of(envs[0])

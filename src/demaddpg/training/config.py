@@ -14,14 +14,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from demaddpg.algos import ALGORITHMS
-from demaddpg.envs import ACTION_SPACES, SCENARIOS
+from demaddpg.envs import SCENARIOS
+from demaddpg.validation import (ANY, COUNT, NON_NEGATIVE, POSITIVE, UNIT, Rule, at_least, check_fields, each,
+                                 half_open, one_of)
 
 ALGOS = tuple(ALGORITHMS)
 """The algorithm family of SPEC §2; `td3`, `per` and `uvfa` are flags on top of these."""
-SCHEDULES = ("per-episode", "interval")
-CRITIC_BALANCES = ("none", "value-scale", "grad-norm")
-GLOBAL_CRITICS = ("mlp", "entity", "los")
-ACTOR_FEATURES = ("none", "los")
 
 PIE_EPISODES = 10_000
 """Pie-in-the-Face is trained for half the episodes of the other scenarios (paper §V)."""
@@ -48,7 +46,7 @@ class TrainConfig:
     scenarios: str = ""
     """Comma-separated scenarios for multi-scenario training (one drawn per episode); overrides --scenario when set."""
     preset: str = "default"
-    """Named preset the other options start from (default, paper, smoke); options given on the command line override it."""
+    """Named preset the other options start from (default, paper, smoke, protect); options given on the command line override it."""
     seed: int = 0
     """Run seed: every random draw of the run derives from it."""
     seeds: int = 1
@@ -180,7 +178,9 @@ class TrainConfig:
         return kwargs
 
 
-def _literal(text: str):
+def _literal(text):
+    if not isinstance(text, str):
+        return text
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):
@@ -202,6 +202,42 @@ DE-MADDPG (TD3+PER) with n-step (n = 5) global targets and clipped local targets
 configuration measured to beat noop with a 95% CI clear of it (reference scene, the paper's
 20 000 episodes, 8 seeds: `results/clip_local_targets/`); on Shopping Mall it ends at noop and on
 random layouts below it (`results/protect/`), so the defaults stay the paper's reading."""
+
+
+def _scenario_names(value: str) -> bool:
+    return all(name.strip() in SCENARIOS for name in value.split(",") if name.strip())
+
+
+FIELD_RULES: dict[str, Rule] = {
+    "algo": one_of(ALGOS, "algorithms"), "td3": ANY, "per": ANY, "uvfa": ANY, "scenario": one_of(SCENARIOS, "scenarios"),
+    "env": ANY, "episode_steps": COUNT,
+    "scenarios": Rule(f"comma-separated names of the valid scenarios: {', '.join(SCENARIOS)}", _scenario_names),
+    "preset": one_of(PRESETS, "presets"), "seed": NON_NEGATIVE, "seeds": COUNT, "episodes": COUNT, "num_envs": COUNT,
+    "buffer_size": COUNT, "batch_size": COUNT, "gamma": UNIT, "tau": half_open(0, 1), "actor_lr": POSITIVE,
+    "critic_lr": POSITIVE, "grad_clip": POSITIVE, "hidden": each(COUNT), "exploration": ANY,
+    "exploration_noise": NON_NEGATIVE, "guided_fraction": UNIT, "action_repeat": COUNT, "action_space": ANY,
+    "ou_theta": UNIT, "target_noise": NON_NEGATIVE, "target_noise_clip": NON_NEGATIVE, "schedule": ANY,
+    "train_every": COUNT, "global_updates": COUNT, "local_updates": COUNT, "baseline_updates": COUNT,
+    "global_interval": COUNT, "local_interval": COUNT, "global_weight": NON_NEGATIVE, "critic_balance": ANY,
+    "clip_local_targets": ANY, "global_critic": ANY, "actor_features": ANY, "global_n_step": COUNT,
+    "policy_delay": COUNT, "per_alpha": NON_NEGATIVE, "per_beta_start": UNIT, "per_beta_episodes": COUNT,
+    "per_eps": POSITIVE, "learning_starts": COUNT, "eval_every": COUNT, "eval_episodes": COUNT,
+    "final_eval_episodes": COUNT, "num_guards": at_least(1), "num_bystanders": COUNT, "occlusion": ANY,
+    "alpha": UNIT, "env_overrides": ANY, "run_root": Rule("a non-empty path", lambda v: bool(v.strip())),
+    "progress": ANY,
+}
+"""What each TrainConfig field allows beyond its type (a Literal's type is its choices): learning rates, the
+gradient clip and PER's epsilon > 0; noise scales, weights and exponents >= 0; probabilities, γ, θ and β in
+[0, 1]; τ in (0, 1]; counts >= 1. The environment overrides are checked by `ScenarioParams.validate` (the
+scenario's own rules, e.g. num_guards <= 32), `env` where it is imported (or, from Python, only labels the env
+function given), the bounds of one field by another in `resolve`."""
+FIELD_TYPES = {"env_overrides": dict[str, object]}
+"""Annotations the check reads instead of the field's: overrides given from Python may hold values of any type."""
+
+
+def check_config(config: TrainConfig) -> None:
+    """ValueError naming the first field of `config` whose type or value `FIELD_RULES` does not allow."""
+    check_fields(config, FIELD_RULES, hints=FIELD_TYPES)
 
 
 def make_env(config: TrainConfig, scenario: str | None = None):
@@ -233,48 +269,27 @@ def variant_config(variant: str, **fields) -> TrainConfig:
 
 def resolve(config: TrainConfig) -> TrainConfig:
     """Fill the defaults that depend on the scenario and check every option (ValueError, before compiling)."""
-    if config.algo not in ALGOS:
-        raise ValueError(f"unknown algorithm {config.algo!r}; valid algorithms: {', '.join(ALGOS)}")
-    if config.preset not in PRESETS:
-        raise ValueError(f"unknown preset {config.preset!r}; valid presets: {', '.join(PRESETS)}")
-    if config.exploration not in ("gaussian", "ou"):
-        raise ValueError(f"unknown exploration {config.exploration!r}; valid: gaussian, ou")
-    if config.critic_balance not in CRITIC_BALANCES:
-        raise ValueError(f"unknown critic_balance {config.critic_balance!r}; valid: {', '.join(CRITIC_BALANCES)}")
+    check_config(config)
     if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
         raise ValueError("--critic-balance and --global-weight apply to de_maddpg only (its two critics)")
-    if not 0.0 <= config.guided_fraction <= 1.0:
-        raise ValueError(f"guided_fraction must be in [0, 1], got {config.guided_fraction}")
     if config.guided_fraction > 0.0 and config.env:
         raise ValueError("--guided-fraction needs the built-in scenarios (the greedy blocker reads their state)")
-    if config.global_critic not in GLOBAL_CRITICS:
-        raise ValueError(f"unknown global_critic {config.global_critic!r}; valid: {', '.join(GLOBAL_CRITICS)}")
     if config.global_critic != "mlp" and config.algo != "de_maddpg":
         raise ValueError(f"--global-critic {config.global_critic} applies to de_maddpg's global critic only: "
                          f"{config.algo} has no global critic")
     if config.global_critic != "mlp" and config.env:
         raise ValueError(f"--global-critic {config.global_critic} reads the built-in scenarios' observation layout "
                          "(guards and bystanders around the VIP); an own environment (--env) has none")
-    if config.actor_features not in ACTOR_FEATURES:
-        raise ValueError(f"unknown actor_features {config.actor_features!r}; valid: {', '.join(ACTOR_FEATURES)}")
     if config.actor_features != "none" and config.env:
         raise ValueError(f"--actor-features {config.actor_features} reads the built-in scenarios' observation layout "
                          "(the VIP and the visible bystanders relative to the guard); an own environment (--env) "
                          "has none")
     if config.clip_local_targets and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--clip-local-targets applies to de_maddpg's local critics on the built-in scenarios only")
-    if config.global_n_step < 1:
-        raise ValueError(f"global_n_step must be >= 1, got {config.global_n_step}")
     if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
         raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
-    if config.action_space not in ACTION_SPACES:
-        raise ValueError(f"unknown action_space {config.action_space!r}; valid: {', '.join(ACTION_SPACES)}")
     if config.guided_fraction > 0.0 and config.action_space != "force":
         raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
-    if config.action_repeat < 1:
-        raise ValueError(f"action_repeat must be >= 1, got {config.action_repeat}")
-    if config.schedule not in SCHEDULES:
-        raise ValueError(f"unknown schedule {config.schedule!r}; valid schedules: {', '.join(SCHEDULES)}")
     if config.env:
         default = TrainConfig()
         used = [name for name in BUILT_IN_ONLY if getattr(config, name) != getattr(default, name)]
@@ -284,9 +299,6 @@ def resolve(config: TrainConfig) -> TrainConfig:
         return resolve_budget(dataclasses.replace(config, episode_steps=steps), steps)
     if config.episode_steps is not None:
         raise ValueError("--episode-steps applies to an own environment (--env) only; the scenarios last max_steps")
-    for name in config.scenario_list:
-        if name not in SCENARIOS:
-            raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
     if not config.scenario_list:
         raise ValueError(f"no scenario given; valid scenarios: {', '.join(SCENARIOS)}")
     env = make_env(config)  # validates the environment overrides
@@ -319,14 +331,7 @@ def resolve_budget(config: TrainConfig, max_steps: int) -> TrainConfig:
         if not ok:
             raise ValueError(msg)
 
-    for name in ("episodes", "seeds", "num_envs", "batch_size", "train_every", "global_updates", "local_updates",
-                 "baseline_updates", "policy_delay", "global_interval", "local_interval", "eval_every",
-                 "eval_episodes", "final_eval_episodes"):
-        need(getattr(config, name) >= 1, f"{name} must be >= 1, got {getattr(config, name)}")
-    need(0.0 < config.tau <= 1.0, f"tau must be in (0, 1], got {config.tau}")
-    need(0.0 <= config.gamma <= 1.0, f"gamma must be in [0, 1], got {config.gamma}")
-    need(config.global_weight >= 0.0, f"global_weight must be >= 0, got {config.global_weight}")
-    need(len(config.hidden) >= 1 and min(config.hidden) >= 1, f"hidden must be positive widths, got {config.hidden}")
+    check_config(config)
     total = config.episodes * max_steps
     need(min(config.buffer_size, total) >= config.batch_size,
          f"replay capacity min(buffer_size, episodes * max_steps) = {min(config.buffer_size, total)} "

@@ -20,6 +20,8 @@ Shape legend: N agents, O (padded) observation, A action.
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -165,15 +167,56 @@ def evaluate_host(env, interface: EnvInterface, policy: Callable[[np.ndarray], n
 
 
 def load_factory(path: str) -> Callable[[], object]:
-    """The env factory named `package.module:factory` (ValueError saying what is missing)."""
+    """The env factory named `package.module:factory`, importable from the current directory as under
+    `python -m` (ValueError saying what is missing); `host_trainer` checks the envs it makes."""
     module_name, _, attr = path.partition(":")
     if not module_name or not attr:
         raise ValueError(f"--env must be package.module:factory, got {path!r}")
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.append(os.getcwd())
     try:
         module = importlib.import_module(module_name)
     except ImportError as error:
-        raise ValueError(f"cannot import {module_name!r} for --env {path}: {error}") from error
+        raise ValueError(f"cannot import {module_name!r} for --env {path}: {error} (looked in the current "
+                         f"directory {os.getcwd()} and on sys.path; add the module's folder to PYTHONPATH or run "
+                         "from it)") from error
+    except Exception as error:
+        raise ValueError(f"importing {module_name!r} for --env {path} raised {_one_line(error)}") from error
     factory = getattr(module, attr, None)
     if not callable(factory):
         raise ValueError(f"{module_name} has no callable {attr!r} (--env {path})")
     return factory
+
+
+PARALLEL_ENV_API = ("possible_agents", "reset", "step", "observation_space", "action_space")
+"""What the host collector calls of a `pettingzoo.ParallelEnv`."""
+
+
+def checked_factory(env_fn: Callable[[], object], name: str) -> Callable[[], object]:
+    """`env_fn` whose every env is checked: ValueError naming the factory when it raises, returns something
+    that is not a `pettingzoo.ParallelEnv`, or an env whose spaces the learner cannot handle."""
+    def make():
+        try:
+            env = env_fn()
+        except Exception as error:
+            raise ValueError(f"the env factory {name} raised {_one_line(error)}") from error
+        missing = [a for a in PARALLEL_ENV_API if not hasattr(env, a)]
+        if missing:
+            shown = repr(env)
+            shown = shown if len(shown) <= 80 else shown[:77] + "..."
+            raise ValueError(f"the env factory {name} returned {type(env).__name__} {shown}, not a "
+                             f"pettingzoo.ParallelEnv (it has no {', '.join(missing)})")
+        try:
+            EnvInterface.of(env)
+        except Exception as error:
+            raise ValueError(f"the env factory {name} returned an env the learner cannot train on: "
+                             f"{_one_line(error)}") from error
+        return env
+
+    make.__name__ = getattr(env_fn, "__name__", "own_env")
+    return make
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(f"{type(error).__name__}: {error}".split()) if not isinstance(error, ValueError) \
+        else " ".join(str(error).split())

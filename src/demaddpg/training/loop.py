@@ -126,10 +126,21 @@ def state_template(trainer: Trainer) -> TrainState:
 
 
 def load_checkpoint(run_dir: str, trainer: Trainer) -> tuple[Progress, list[dict], float]:
-    """The last checkpoint of `run_dir` -> (progress, metrics.csv rows, training wall time in s)."""
-    with open(os.path.join(run_dir, rundir.CHECKPOINT), "rb") as f:
-        state, chunks, history, rows, elapsed = rundir.state_from_bytes(f.read(), state_template(trainer))
+    """The last checkpoint of `run_dir` -> (progress, metrics.csv rows, training wall time in s); RunFileError
+    naming the file, and what to do, when it does not load."""
+    path = os.path.join(run_dir, rundir.CHECKPOINT)
+    template = state_template(trainer)
+    try:
+        state, chunks, history, rows, elapsed = rundir.read_run_file(
+            path, lambda data: rundir.state_from_bytes(data, template),
+            "the training state of this run after its last chunk (flax msgpack)")
+    except rundir.RunFileError as error:
+        raise rundir.RunFileError(f"{error}; {RESTART_ADVICE.format(run_dir=run_dir)}") from None
     return Progress(chunks, state, history), rows, elapsed
+
+
+RESTART_ADVICE = ("to train this run again from episode 0, keeping the old files aside, run "
+                  "`demaddpg train --resume {run_dir} --restart`")
 
 
 def load_run_learner(run_dir: str, env_fn: Callable[[], object] | None = None):
@@ -137,8 +148,9 @@ def load_run_learner(run_dir: str, env_fn: Callable[[], object] | None = None):
     config = rundir.read_config(run_dir)
     path = os.path.join(run_dir, rundir.PARAMS)
     if not os.path.isfile(path):
-        raise ValueError(f"{run_dir} has no final parameters yet (an interrupted run?); "
-                         f"finish it with `demaddpg train --resume {run_dir}`")
+        advice = (f"finish it with `demaddpg train --resume {run_dir}`"
+                  if os.path.isfile(os.path.join(run_dir, rundir.CHECKPOINT)) else "it holds no checkpoint either")
+        raise ValueError(f"{run_dir} has no final parameters ({rundir.PARAMS}); {advice}")
     trainer = make_trainer(config, env_fn)
     return trainer, rundir.load_learner(path, state_template(trainer).learner)
 
@@ -147,14 +159,15 @@ def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, m
     """Train `config` in a new SPEC §3 run directory under `config.run_root`; returns its path.
 
     With `max_chunks` the run stops after that many chunks, leaving a checkpoint that
-    `resume_run` continues from.
+    `resume_run` continues from. Nothing is created before every option is checked.
     """
     _check_max_chunks(max_chunks)
     trainer = make_trainer(config, env_fn)
     config = trainer.config
     path = rundir.new_run_directory(config.run_root, trainer.env_label, config.algo_label)
-    rundir.atomic_write(os.path.join(path, rundir.CONFIG), rundir.config_to_json(config))
-    _drive(trainer, path, None, [], 0.0, max_chunks)
+    with rundir.writer_lock(path):
+        rundir.atomic_write(os.path.join(path, rundir.CONFIG), rundir.config_to_json(config))
+        _drive(trainer, path, None, [], 0.0, max_chunks)
     return path
 
 
@@ -165,37 +178,60 @@ def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | N
     For grids of runs whose directory names say what they are. `max_chunks` as in `resume_run`."""
     _check_max_chunks(max_chunks)
     wanted = resolve_with(config, env_fn)
-    if os.path.isfile(os.path.join(run_dir, rundir.CONFIG)):
-        saved = rundir.read_config(run_dir)
-        if dataclasses.replace(wanted, run_root=saved.run_root, progress=saved.progress) != saved:
-            raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
-        return resume_run(run_dir, env_fn, max_chunks=max_chunks, progress_bar=config.progress)
-    os.makedirs(run_dir, exist_ok=True)
-    rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(wanted))
-    return resume_run(run_dir, env_fn, max_chunks=max_chunks)
+    rundir.make_directory(run_dir)
+    with rundir.writer_lock(run_dir):
+        if os.path.isfile(os.path.join(run_dir, rundir.CONFIG)):
+            saved = rundir.read_config(run_dir)
+            if dataclasses.replace(wanted, run_root=saved.run_root, progress=saved.progress) != saved:
+                raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
+            _continue(run_dir, env_fn, max_chunks, progress_bar=config.progress)
+        else:
+            rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(wanted))
+            _continue(run_dir, env_fn, max_chunks)
+    return run_dir
 
 
 def resume_run(run_dir: str, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None,
-               progress_bar: bool | None = None) -> str:
-    """Continue the interrupted run in `run_dir` from its last checkpoint (from the start when it
-    has none yet); a finished run is left as it is. Returns `run_dir`.
+               progress_bar: bool | None = None, restart: bool = False) -> str:
+    """Continue the interrupted run in `run_dir` from its last checkpoint; a finished run is left as it is.
+    Returns `run_dir`.
 
-    The run's own config.json decides everything; `progress_bar` only overrides the progress bar.
-    Own-env runs made from Python need their `env_fn` again (CLI runs re-import `--env`).
+    A run that has no checkpoint yet starts from episode 0 only if it has recorded nothing either; one whose
+    metrics or checkpoint would be lost is refused (RunFileError), unless `restart`, which moves its files
+    into RUN/set_aside/<time>/ and trains it again from episode 0. The run's own config.json decides
+    everything; `progress_bar` only overrides the progress bar. Own-env runs made from Python need their
+    `env_fn` again (CLI runs re-import `--env`). The run directory's writer lock is held throughout.
     """
     _check_max_chunks(max_chunks)
-    config = rundir.read_config(run_dir)
+    rundir.read_config(run_dir)
     if rundir.is_finished(run_dir):
         return run_dir
+    with rundir.writer_lock(run_dir):
+        _continue(run_dir, env_fn, max_chunks, progress_bar, restart)
+    return run_dir
+
+
+def _continue(run_dir: str, env_fn, max_chunks: int | None, progress_bar: bool | None = None,
+              restart: bool = False) -> None:
+    """The body of `resume_run`, for a caller that holds the writer lock."""
+    config = rundir.read_config(run_dir)
+    if rundir.is_finished(run_dir):
+        return
     if progress_bar is not None:
         config = dataclasses.replace(config, progress=progress_bar)
     trainer = make_trainer(config, env_fn)
-    if os.path.isfile(os.path.join(run_dir, rundir.CHECKPOINT)):
+    if restart:
+        print(f"note: restarting {run_dir} from episode 0; its earlier files are in {rundir.set_aside(run_dir)}")
+    checkpoint = os.path.join(run_dir, rundir.CHECKPOINT)
+    if os.path.isfile(checkpoint):
         start, rows, elapsed = load_checkpoint(run_dir, trainer)
+    elif rundir.has_progress(run_dir):
+        raise rundir.RunFileError(f"{run_dir} has training results ({rundir.METRICS}) but no {rundir.CHECKPOINT} to "
+                                  f"continue from, so resuming would silently start over; restore the checkpoint, "
+                                  f"or {RESTART_ADVICE.format(run_dir=run_dir)}")
     else:
         start, rows, elapsed = None, [], 0.0
     _drive(trainer, run_dir, start, rows, elapsed, max_chunks)
-    return run_dir
 
 
 def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[dict], elapsed: float,
@@ -211,7 +247,7 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
 
     config, plan = trainer.config, trainer.plan
     rows = list(rows)
-    metrics_path = os.path.join(run_dir, "metrics.csv")
+    metrics_path = os.path.join(run_dir, rundir.METRICS)
     if start is not None:
         rundir.write_metrics_csv(metrics_path, rows)
     for note in plan.notes:

@@ -27,7 +27,6 @@ from typing import Callable
 
 import jax
 import numpy as np
-from flax import serialization
 
 from demaddpg.training import rundir
 from demaddpg.training.loop import make_trainer, seed_key_array, state_template
@@ -73,8 +72,8 @@ def read_seed_indices(path: str, seeds: int) -> tuple[int, ...]:
     info = path and os.path.join(path, POLICY)
     if not info or not os.path.isfile(info):
         return tuple(range(seeds))
-    with open(info) as f:
-        indices = tuple(int(i) for i in json.load(f)["seed_indices"])
+    indices = rundir.read_run_file(info, lambda data: tuple(int(i) for i in json.loads(data)["seed_indices"]),
+                                   "a JSON object whose seed_indices lists the run's seeds held")
     if not indices or any(not 0 <= i < seeds for i in indices) or len(set(indices)) != len(indices):
         raise ValueError(f"{info}: seed_indices {list(indices)} must be distinct seeds of the run's {seeds}")
     return indices
@@ -90,11 +89,16 @@ def load_run_actors(path: str, env_fn: Callable[[], object] | None = None) -> Ru
         return RunActors(trainer, learner.actors, tuple(range(trainer.config.seeds)))
     if os.path.isfile(actors_file):
         indices = read_seed_indices(path, trainer.config.seeds)
-        with open(actors_file, "rb") as f:
-            actors = serialization.from_bytes(_actor_template(trainer, len(indices)), f.read())
+        template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _actor_template(trainer, len(indices)))
+        actors = rundir.load_learner(actors_file, template, f"the actors of {len(indices)} seed(s) (flax msgpack)")
         return RunActors(trainer, actors, indices)
-    raise ValueError(f"{path} has no parameters: neither {rundir.PARAMS} (a finished run; an interrupted one "
-                     f"resumes with `demaddpg train --resume {path}`) nor {ACTORS} (an exported policy)")
+    if os.path.isfile(os.path.join(path, rundir.POLICY)):
+        raise rundir.RunFileError(f"{path} is a policy directory ({rundir.POLICY}) whose {ACTORS} is missing; export "
+                                  "it again with `demaddpg export RUN_DIR OUT`")
+    advice = (f"an interrupted run: finish it with `demaddpg train --resume {path}`"
+              if os.path.isfile(os.path.join(path, rundir.CHECKPOINT)) else "and no checkpoint either")
+    raise ValueError(f"{path} has no parameters: neither {rundir.PARAMS} (a finished run) nor {ACTORS} (an exported "
+                     f"policy); {advice}")
 
 
 def export_policy(run_dir: str, out_dir: str, seed_indices: tuple[int, ...] | None = None) -> str:

@@ -1,5 +1,7 @@
 """The run directory (SPEC §3): config.json, metrics.csv, TensorBoard, checkpoint.msgpack,
 params.msgpack, actors.msgpack with policy.json, and final_eval.json, every file written atomically.
+A run directory has one writer at a time (`writer_lock`), and every file read from it is checked
+(`read_run_file`: an error names the file and what it should hold).
 
 `checkpoint.msgpack` holds the complete `TrainState` after the last finished chunk (learners with
 optimiser states and targets, replay with sum-tree, keys, the JAX envs' states), the metrics so
@@ -14,7 +16,11 @@ import dataclasses
 import io
 import json
 import os
+import socket
+import tempfile
 import time
+from contextlib import contextmanager
+from typing import Callable, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +28,9 @@ import numpy as np
 from flax import serialization
 
 from demaddpg.stats import summary_stats
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import TrainConfig, check_config
+
+T = TypeVar("T")
 
 METRIC_COLUMNS = (
     "seed", "episode", "env_steps", "wall_time", "global_return", "local_return", "residual_threat",
@@ -39,51 +47,177 @@ ACTORS = "actors.msgpack"
 POLICY = "policy.json"
 """Which of the run's seeds actors.msgpack holds (`seed_indices`), and where they came from."""
 FINAL_EVAL = "final_eval.json"
+METRICS = "metrics.csv"
+WRITER_LOCK = "writer.lock"
+"""The lock file the run directory's one writer holds (an OS file lock: released when its process dies)."""
+WRITER = "writer.json"
+"""Who holds the writer lock (pid, host, since when); left behind only by a writer that died."""
+SET_ASIDE = "set_aside"
+"""`train --resume RUN --restart` moves the files of the abandoned attempt into RUN/set_aside/<time>/."""
+
+
+class RunFileError(ValueError):
+    """A file of a run or policy directory that cannot be read or does not hold what it should."""
+
+
+class RunBusy(ValueError):
+    """Another live process is writing the run directory."""
 
 
 def atomic_write(path: str, data: bytes | str) -> None:
-    """Write `data` to `path` via a temporary file and `os.replace` (never a half-written file)."""
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write `data` to `path` via a uniquely named temporary file beside it and `os.replace` (never a
+    half-written file, and two writers never share a temporary file)."""
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=f".{os.path.basename(path)}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def read_run_file(path: str, parse: Callable[[bytes], T], expected: str) -> T:
+    """`parse` of the bytes of `path`; RunFileError naming the file and what it should hold (`expected`)
+    when it cannot be read or parsed."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as error:
+        raise RunFileError(f"cannot read {path} ({error.strerror or error}); expected {expected}") from None
+    try:
+        return parse(data)
+    except Exception as error:
+        reason = " ".join(f"{type(error).__name__}: {error}".split())
+        raise RunFileError(f"{path} does not hold {expected} ({reason})") from None
 
 
 def config_to_json(config: TrainConfig) -> str:
     return json.dumps(dataclasses.asdict(config), indent=2)
 
 
-def config_from_json(text: str) -> TrainConfig:
+def config_from_json(text: str | bytes) -> TrainConfig:
+    """The TrainConfig of a config.json, every field checked (ValueError)."""
     raw = json.loads(text)
+    if not isinstance(raw, dict):
+        raise ValueError(f"a JSON object of options is expected, got {type(raw).__name__}")
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise ValueError(f"config.json has options this version does not know: {unknown} "
+        raise ValueError(f"it has options this version does not know: {unknown} "
                          "(a run directory of an older demaddpg?)")
-    raw["hidden"] = tuple(raw["hidden"])
-    return TrainConfig(**raw)
+    if isinstance(raw.get("hidden"), list):
+        raw["hidden"] = tuple(raw["hidden"])
+    config = TrainConfig(**raw)
+    check_config(config)
+    return config
 
 
 def read_config(run_dir: str) -> TrainConfig:
-    """The resolved config a run directory was trained with (ValueError if it has none)."""
+    """The resolved config a run directory was trained with (ValueError if it has none, RunFileError if it
+    does not load)."""
     path = os.path.join(run_dir, CONFIG)
     if not os.path.isfile(path):
         raise ValueError(f"{run_dir} is not a run directory: it has no {CONFIG}")
-    with open(path) as f:
-        return config_from_json(f.read())
+    return read_run_file(path, config_from_json, "the run's options as `demaddpg train` writes them (a JSON object)")
 
 
 def new_run_directory(run_root: str, env_label: str, algo_label: str) -> str:
-    """A new, unique `<run_root>/<scenario>__<algo>__<time>` directory (created)."""
+    """A new, unique `<run_root>/<scenario>__<algo>__<time>` directory (created; ValueError naming the path
+    when it cannot be)."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     path = os.path.join(run_root, f"{env_label}__{algo_label}__{stamp}")
     suffix, unique = 1, path
     while os.path.exists(unique):
         suffix += 1
         unique = f"{path}-{suffix}"
+    make_directory(unique)
+    return unique
+
+
+def make_directory(path: str) -> None:
+    """`os.makedirs(path, exist_ok=True)`, with a ValueError naming the path where a file stands in the way."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocking = next((p for p in _ancestors(path) if os.path.exists(p) and not os.path.isdir(p)), path)
+        raise ValueError(f"cannot create the directory {path}: {blocking} is a file, not a directory") from None
+    except PermissionError as error:
+        raise ValueError(f"cannot create the directory {path}: {error.strerror}") from None
+
+
+def _ancestors(path: str):
+    path = os.path.abspath(path)
+    parts = []
+    while True:
+        parts.append(path)
+        parent = os.path.dirname(path)
+        if parent == path:
+            return reversed(parts)
+        path = parent
+
+
+@contextmanager
+def writer_lock(run_dir: str, wait: float = 0.5):
+    """Hold the run directory's writer lock for the duration: RunBusy naming the holder if another live
+    process holds it; a lock left by a writer that died is taken over, with a note on stdout."""
+    from filelock import FileLock, Timeout
+
+    lock = FileLock(os.path.join(run_dir, WRITER_LOCK))
+    writer_file = os.path.join(run_dir, WRITER)
+    try:
+        lock.acquire(timeout=wait)
+    except Timeout:
+        holder = _read_writer(writer_file)
+        raise RunBusy(f"{run_dir} is being written by another process ({holder}); wait for it to finish or stop "
+                      "it, then run this again") from None
+    try:
+        if os.path.exists(writer_file):
+            print(f"note: took over {run_dir} from {_read_writer(writer_file)}, which is no longer running")
+        atomic_write(writer_file, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                              "since": time.strftime("%Y-%m-%d %H:%M:%S")}))
+        yield
+    finally:
+        if os.path.exists(writer_file):
+            os.remove(writer_file)
+        lock.release()
+
+
+def _read_writer(path: str) -> str:
+    try:
+        with open(path) as f:
+            holder = json.load(f)
+        return f"pid {holder['pid']} on {holder['host']}, since {holder['since']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "a process that left no record of itself"
+
+
+def has_progress(run_dir: str) -> bool:
+    """Whether the run directory records training done (metrics rows or final parameters)."""
+    metrics = os.path.join(run_dir, METRICS)
+    if os.path.isfile(os.path.join(run_dir, PARAMS)):
+        return True
+    if not os.path.isfile(metrics):
+        return False
+    with open(metrics, "rb") as f:
+        return len(f.read().splitlines()) > 1
+
+
+def set_aside(run_dir: str) -> str:
+    """Move every file of `run_dir` but its config.json and lock into RUN/set_aside/<time>/; returns that folder."""
+    keep = {CONFIG, WRITER_LOCK, WRITER, SET_ASIDE}
+    folder = os.path.join(run_dir, SET_ASIDE, time.strftime("%Y%m%d-%H%M%S"))
+    suffix, unique = 1, folder
+    while os.path.exists(unique):
+        suffix += 1
+        unique = f"{folder}-{suffix}"
     os.makedirs(unique)
+    for name in sorted(os.listdir(run_dir)):
+        if name not in keep:
+            os.replace(os.path.join(run_dir, name), os.path.join(unique, name))
     return unique
 
 
@@ -156,10 +290,19 @@ def write_actors(path: str, actors, seed_indices, source: str) -> None:
         indent=2))
 
 
-def load_learner(path: str, template):
-    """The learner of every seed saved at `path`, shaped like `template` (ShapeDtypeStructs)."""
-    with open(path, "rb") as f:
-        return serialization.from_bytes(jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template), f.read())
+def load_learner(path: str, template, expected: str = "the final learners of every seed (flax msgpack)"):
+    """The learner (or any pytree) saved at `path`, shaped like `template` (ShapeDtypeStructs); RunFileError
+    naming the file if it does not load or does not fit."""
+    zeros = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
+
+    def parse(data: bytes):
+        loaded = serialization.from_bytes(zeros, data)
+        for want, got in zip(jax.tree.leaves(zeros), jax.tree.leaves(loaded)):
+            if np.shape(want) != np.shape(got):
+                raise ValueError(f"an array of shape {np.shape(got)} where {np.shape(want)} is expected")
+        return loaded
+
+    return read_run_file(path, parse, expected + " of this run's shapes")
 
 
 def metric_rows(metrics: dict, seeds: int, wall: float) -> list[dict]:
@@ -173,6 +316,21 @@ def metric_rows(metrics: dict, seeds: int, wall: float) -> list[dict]:
         row["episode"], row["env_steps"] = int(row["episode"]), int(row["env_steps"])
         rows.append(row)
     return rows
+
+
+def read_metrics(run_dir: str) -> list[dict]:
+    """The rows of a run directory's metrics.csv (RunFileError naming it when it lacks METRIC_COLUMNS)."""
+    def parse(data: bytes) -> list[dict]:
+        reader = csv.DictReader(io.StringIO(data.decode()))
+        missing = [c for c in ("seed", "episode", "env_steps") if c not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"no column(s) {missing}")
+        rows = list(reader)
+        for row in rows:
+            int(row["seed"]), int(row["episode"]), int(row["env_steps"])
+        return rows
+
+    return read_run_file(os.path.join(run_dir, METRICS), parse, f"the run's metrics (CSV with {', '.join(METRIC_COLUMNS)})")
 
 
 def write_metrics_csv(path: str, rows: list[dict]) -> None:

@@ -191,6 +191,12 @@ REFERENCE_SCENE = FIDELITY_SCENES[0]
 PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),) + PROTECT.overrides[4:])
 """DE-MAUPG (TD3+PER) with protect's n-step (n = 5) global targets and clipped local targets."""
 
+PROTECT_LOS = Variant("protect+los", PROTECT.overrides + (("global_critic", "los"), ("actor_features", "los")))
+"""protect with the line-of-sight global critic and line-of-sight actor features (issue 20)."""
+BLOCKING_BASE = dataclasses.replace(FIDELITY_BASE, episodes=2000)
+"""The blocking grid's cells: the fidelity cell at the 2 000 episodes of `results/grid_2000/` (the line-of-sight
+critic costs about ten times the MLP's update, so the paper's 20 000 episodes are a GPU's budget: `--episodes`)."""
+
 PRESETS: dict[str, SweepPreset] = {
     preset.name: preset for preset in (
         SweepPreset("paper-single", "the paper's Tables I-II: each variant trained on each scenario, 8 seeds, "
@@ -214,6 +220,10 @@ PRESETS: dict[str, SweepPreset] = {
                     "scenario beside the scripted baselines", (PROTECT_UVFA, algorithm("de_maddpg", td3=True, per=True,
                                                                                   uvfa=True), algorithm("maddpg", uvfa=True)),
                     SCENARIOS, multi_scenario=True, seeds=2, base=PAPER_BASE, evaluate_baselines=True),
+        SweepPreset("blocking", "issue 20: protect with the line-of-sight critic and actor features beside protect's "
+                    "MLP on Shopping Mall and random layouts, 4 seeds, 2 000 episodes (the paper's 20 000 with "
+                    "--episodes), each cell beside the scripted baselines", (PROTECT_LOS, PROTECT),
+                    ("shopping_mall", "random_landmarks"), seeds=4, base=BLOCKING_BASE, evaluate_baselines=True),
         fidelity_preset("fidelity", "do learned guards protect? DE-MADDPG (TD3+PER), MADDPG and DDPG on Shopping Mall, "
                         "Random Landmarks and its reference scene, 2 seeds, 3 000 episodes, each cell evaluated beside "
                         "noop, random and greedy on the same episodes", ("paper",)),
@@ -231,5 +241,5 @@ PRESETS: dict[str, SweepPreset] = {
 """The presets `demaddpg sweep --preset` knows (`--list` shows them)."""
 
 
-__all__ = ["ALPHAS", "ALPHA_VARIANTS", "PROTECT_UVFA", "FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
+__all__ = ["ALPHAS", "ALPHA_VARIANTS", "BLOCKING_BASE", "PROTECT_LOS", "PROTECT_UVFA", "FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
            "Variant", "algorithm", "fidelity_preset", "fidelity_variant"]

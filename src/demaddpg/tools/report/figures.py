@@ -3,7 +3,6 @@ of the mean for more, the scripted baselines as reference lines) and the one-see
 
 from __future__ import annotations
 
-import csv
 import io
 import os
 import re
@@ -35,8 +34,7 @@ class Curves:
 
 def read_curves(path: str, columns: tuple[str, ...]) -> Curves:
     """The metrics.csv of one run directory as [S, P] arrays of `columns`."""
-    with open(os.path.join(path, "metrics.csv")) as f:
-        rows = list(csv.DictReader(f))
+    rows = rundir.read_metrics(path)
     episodes = np.array(sorted({int(r["episode"]) for r in rows}), dtype=np.int64)
     seeds = sorted({int(r["seed"]) for r in rows})
     point = {e: i for i, e in enumerate(episodes)}

@@ -23,13 +23,13 @@ steps; groups that differ in those are written as they are.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
 
 from demaddpg.tools.report.config import METRICS
 from demaddpg.tools.report.runs import Group
+from demaddpg.training import rundir
 
 ENV_NAME = "vip_protection"
 FILE = "marl_eval.json"
@@ -42,8 +42,7 @@ def _value(text) -> float | None:
 
 def run_seeds(path: str, final: dict) -> list[dict]:
     """One marl-eval seed entry per seed of the run directory at `path` (its final_eval.json `final`)."""
-    with open(os.path.join(path, "metrics.csv")) as f:
-        rows = sorted(csv.DictReader(f), key=lambda r: (int(r["seed"]), int(r["episode"])))
+    rows = sorted(rundir.read_metrics(path), key=lambda r: (int(r["seed"]), int(r["episode"])))
     seeds = []
     for s, values in enumerate(zip(*(final[m]["per_seed"] for m in METRICS))):
         steps = [r for r in rows if int(r["seed"]) == s]

@@ -78,8 +78,8 @@ def scenario_evals(path: str, baselines_only: bool = False) -> dict[str, dict]:
             continue
         episodes = int(match["episodes"])
         if match["scenario"] not in best or episodes > best[match["scenario"]][0]:
-            with open(file) as f:
-                best[match["scenario"]] = (episodes, json.load(f)["policies"])
+            best[match["scenario"]] = (episodes, rundir.read_run_file(
+                file, lambda data: json.loads(data)["policies"], "an evaluation of `demaddpg evaluate` (JSON)"))
     return {scenario: policies for scenario, (_, policies) in best.items()}
 
 
@@ -92,8 +92,8 @@ def load_run(path: str) -> Run:
     """The run directory at `path` (ValueError if its config.json cannot be read)."""
     final = None
     if rundir.is_finished(path):
-        with open(os.path.join(path, rundir.FINAL_EVAL)) as f:
-            final = json.load(f)
+        final = rundir.read_run_file(os.path.join(path, rundir.FINAL_EVAL), json.loads,
+                                     "the run's final evaluation (JSON)")
     return Run(path, rundir.read_config(path), final, learned_evals(path), scenario_evals(path, baselines_only=True))
 
 
