@@ -121,7 +121,7 @@ def test_bad_action_repeat_is_refused():
         make("shopping_mall", action_repeat=0)
     with pytest.raises(ValueError, match="action_repeat must be >= 1"):
         resolve(TrainConfig(action_repeat=0, episodes=100))
-    with pytest.raises(ValueError, match="only apply to the built-in scenarios"):
+    with pytest.raises(ValueError, match="--action-repeat 5 applies to the built-in scenarios only"):
         resolve(TrainConfig(env="test_own_env:line_env", action_repeat=5, episodes=100))
 
 

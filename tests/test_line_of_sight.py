@@ -255,12 +255,12 @@ BASE = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2,
 
 
 @pytest.mark.parametrize("bad, why", [
-    (dict(algo="maddpg", global_critic="los"), "global-critic los applies to de_maddpg's global critic only: "
-                                               "maddpg has no global critic"),
-    (dict(global_critic="los", env="somewhere.envs:make_env"), "global-critic los reads the built-in scenarios' "
-                                                               "observation layout.*own environment"),
-    (dict(actor_features="los", env="somewhere.envs:make_env"), "actor-features los reads the built-in "
-                                                                "scenarios' observation layout.*own environment"),
+    (dict(algo="maddpg", global_critic="los"), "global-critic los applies to de_maddpg only .*maddpg has a single "
+                                               "critic per agent"),
+    (dict(global_critic="los", env="somewhere.envs:make_env"), "global-critic los applies to the built-in "
+                                                               "scenarios only .*observation layout.*own environment"),
+    (dict(actor_features="los", env="somewhere.envs:make_env"), "actor-features los applies to the built-in "
+                                                                "scenarios only .*own environment"),
     (dict(actor_features="pixels"), "actor_features must be one of none, los, got 'pixels'"),
     (dict(global_critic="attention"), "global_critic must be one of mlp, entity, los, got 'attention'"),
 ])

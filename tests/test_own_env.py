@@ -216,7 +216,7 @@ class MixedEnv(LineEnv):
 def test_bad_environments_are_rejected_clearly():
     with pytest.raises(ValueError, match="action space of left is Discrete; only Box spaces"):
         EnvInterface.of(MixedEnv())
-    with pytest.raises(ValueError, match=r"\['uvfa'\] only apply to the built-in scenarios"):
+    with pytest.raises(ValueError, match="--uvfa applies to the built-in scenarios only"):
         make_trainer(dataclasses.replace(CONFIG, uvfa=True), LineEnv)
 
 

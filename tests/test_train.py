@@ -35,7 +35,9 @@ pytestmark = pytest.mark.usefixtures("fast_compile")
     ({"scenarios": "street,moon"}, "random_landmarks, shopping_mall, street, pie_in_the_face"),
     ({"schedule": "hourly"}, "per-episode, interval"),
     ({"critic_balance": "popart"}, "none, value-scale, grad-norm"),
-    ({"algo": "maddpg", "global_weight": 5.0}, "apply to de_maddpg only"),
+    ({"algo": "maddpg", "global_weight": 5.0}, "--global-weight 5.0 applies to de_maddpg only"),
+    ({"algo": "maddpg", "global_weight": 5.0, "critic_balance": "grad-norm"},
+     "--global-weight 5.0 and --critic-balance grad-norm apply to de_maddpg only"),
 ])
 def test_unknown_names_are_rejected_with_the_valid_ones(override, names):
     with pytest.raises(ValueError, match=names):

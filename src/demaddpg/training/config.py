@@ -252,8 +252,20 @@ def make_env(config: TrainConfig, scenario: str | None = None):
 
 
 BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa",
-                 "action_repeat", "action_space")
-"""TrainConfig fields that only mean something for the built-in scenarios."""
+                 "action_repeat", "action_space", "guided_fraction", "global_critic", "actor_features",
+                 "clip_local_targets", "global_n_step")
+"""TrainConfig fields that only mean something for the built-in scenarios (their layout, rewards, greedy blocker)."""
+DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step", "clip_local_targets", "global_critic")
+"""TrainConfig fields of DE-MADDPG's two critics: set to anything but their default, they need --algo de_maddpg."""
+
+
+def _flags(config: TrainConfig, names: list[str]) -> str:
+    """The options `names` as given, e.g. "--global-critic los and --clip-local-targets applies"."""
+    def flag(name: str) -> str:
+        value = getattr(config, name)
+        return f"--{name.replace('_', '-')}" + ("" if isinstance(value, bool) else f" {value}")
+
+    return " and ".join(flag(name) for name in names) + (" applies" if len(names) == 1 else " apply")
 DEFAULT_EPISODE_STEPS = 25
 
 
@@ -270,31 +282,18 @@ def variant_config(variant: str, **fields) -> TrainConfig:
 def resolve(config: TrainConfig) -> TrainConfig:
     """Fill the defaults that depend on the scenario and check every option (ValueError, before compiling)."""
     check_config(config)
-    if config.algo != "de_maddpg" and (config.critic_balance != "none" or config.global_weight != 1.0):
-        raise ValueError("--critic-balance and --global-weight apply to de_maddpg only (its two critics)")
-    if config.guided_fraction > 0.0 and config.env:
-        raise ValueError("--guided-fraction needs the built-in scenarios (the greedy blocker reads their state)")
-    if config.global_critic != "mlp" and config.algo != "de_maddpg":
-        raise ValueError(f"--global-critic {config.global_critic} applies to de_maddpg's global critic only: "
-                         f"{config.algo} has no global critic")
-    if config.global_critic != "mlp" and config.env:
-        raise ValueError(f"--global-critic {config.global_critic} reads the built-in scenarios' observation layout "
-                         "(guards and bystanders around the VIP); an own environment (--env) has none")
-    if config.actor_features != "none" and config.env:
-        raise ValueError(f"--actor-features {config.actor_features} reads the built-in scenarios' observation layout "
-                         "(the VIP and the visible bystanders relative to the guard); an own environment (--env) "
-                         "has none")
-    if config.clip_local_targets and (config.algo != "de_maddpg" or config.env):
-        raise ValueError("--clip-local-targets applies to de_maddpg's local critics on the built-in scenarios only")
-    if config.global_n_step > 1 and (config.algo != "de_maddpg" or config.env):
-        raise ValueError("--global-n-step applies to de_maddpg's global critic on the built-in scenarios only")
+    default = TrainConfig()
+    changed = [name for name in DE_MADDPG_ONLY if getattr(config, name) != getattr(default, name)]
+    if changed and config.algo != "de_maddpg":
+        raise ValueError(f"{_flags(config, changed)} to de_maddpg only (its global and local critics); "
+                         f"{config.algo} has a single critic per agent")
+    changed = [name for name in BUILT_IN_ONLY if getattr(config, name) != getattr(default, name)]
+    if changed and config.env:
+        raise ValueError(f"{_flags(config, changed)} to the built-in scenarios only (their observation layout, "
+                         "rewards and scripted policies), not to an own environment (--env)")
     if config.guided_fraction > 0.0 and config.action_space != "force":
         raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
     if config.env:
-        default = TrainConfig()
-        used = [name for name in BUILT_IN_ONLY if getattr(config, name) != getattr(default, name)]
-        if used:
-            raise ValueError(f"options {used} only apply to the built-in scenarios, not to an own environment (--env)")
         steps = DEFAULT_EPISODE_STEPS if config.episode_steps is None else config.episode_steps
         return resolve_budget(dataclasses.replace(config, episode_steps=steps), steps)
     if config.episode_steps is not None:

@@ -17,6 +17,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from demaddpg.envs import SCENARIOS
+from demaddpg.training.config import DE_MADDPG_ONLY
 from demaddpg.training.config import PRESETS as TRAIN_PRESETS
 from demaddpg.training.config import TrainConfig
 
@@ -154,8 +155,6 @@ the task, so its rows are the body rule's task, with noop and greedy evaluated u
 options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
 others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time.
 `goal-actions` makes an action a place to stand relative to the VIP, steered to by a fixed controller (`--action-space goal`)."""
-DE_MADDPG_ONLY = ("global_weight", "critic_balance", "global_n_step", "clip_local_targets", "global_critic")
-"""Options of DE-MADDPG's two critics: the grid has no cell of them with another algorithm."""
 FIDELITY_BASE = TrainConfig(
     episodes=3000, batch_size=2048, hidden=(64, 64), learning_starts=10_000, eval_every=200, eval_episodes=100,
     final_eval_episodes=500, progress=False,
@@ -167,7 +166,7 @@ FIDELITY_BASE = TrainConfig(
 
 def fidelity_variant(option: str, algo: str) -> Variant | None:
     """The variant `<option>/<algo>` of the fidelity grid, or None where the option does not apply to the algorithm."""
-    overrides = FIDELITY_OPTIONS[option]
+    overrides = FIDELITY_OPTIONS[option]  # the grid has no cell of DE-MADDPG's critic options with another algorithm
     variant = FIDELITY_ALGOS[algo]
     if dict(variant.overrides)["algo"] != "de_maddpg" and any(name in overrides for name in DE_MADDPG_ONLY):
         return None
