@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from demaddpg.algos import de_maddpg
-from demaddpg.algos.common import central_inputs, first_twin
-from demaddpg.algos.networks import EntityCritic, critic_apply
+from demaddpg.algos.networks import EntityCritic
 from demaddpg.envs import ObservationLayout, make, observe
 from demaddpg.envs.line_of_sight import observation_entities
 from demaddpg.training.config import TrainConfig, resolve
 from demaddpg.training.loop import make_trainer
 from demaddpg.training.schedule import algo_spec, make_plan
+
+from critic_checks import assert_each_actor_value_swaps_in_its_own_action_alone
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 # The training test runs with XLA's optimisations on: with them off (`fast_compile`), XLA's CPU
@@ -103,26 +104,7 @@ def entity_spec():
 def test_the_actors_values_swap_in_each_agents_own_action_alone():
     spec, env = entity_spec()
     assert spec.num_visible == env.params.num_visible and isinstance(spec.global_critic_model, EntityCritic)
-    learner = de_maddpg.init(spec, jax.random.key(0))
-    b = 6
-    keys = jax.random.split(jax.random.key(1), 3)
-    _, states = jax.vmap(env.reset)(jax.random.split(keys[0], b))
-    batch = type("Batch", (), {})()
-    batch.obs = jax.vmap(lambda s: observe(env.params, s))(states)
-    batch.actions = jax.random.uniform(keys[1], (b, 4, 2), minval=-1, maxval=1)
-    batch.goal = jnp.zeros((b, env.goal_dim))
-    own = jax.random.uniform(keys[2], (b, 4, 2), minval=-1, maxval=1)
-    q_global, _ = de_maddpg.critic_values(spec, learner, batch, own)
-    critic = first_twin(learner.global_critic)
-    for i in range(4):
-        joint = batch.actions.at[:, i].set(own[:, i])
-        expected = critic_apply(spec.global_critic_model, critic, central_inputs(spec, batch.obs, joint, batch.goal))
-        np.testing.assert_allclose(q_global[i], expected, rtol=1e-5, atol=1e-6)
-    # Row i's gradient reaches agent i's own action only.
-    jac = jax.jacobian(lambda a: de_maddpg.critic_values(spec, learner, batch, a)[0].sum(-1))(own)  # [N(i), B, N, A]
-    off_diagonal = np.asarray(jac) * (1 - np.eye(4))[:, None, :, None]
-    assert np.abs(off_diagonal).max() == 0.0
-    assert np.abs(np.asarray(jac)[np.arange(4), :, np.arange(4)]).max() > 0
+    assert_each_actor_value_swaps_in_its_own_action_alone(spec, env, batch_size=6)
 
 
 @pytest.fixture

@@ -16,14 +16,16 @@ import numpy as np
 import pytest
 
 from demaddpg.algos import de_maddpg
-from demaddpg.algos.common import AlgoSpec, central_inputs, first_twin, policy_actions
-from demaddpg.algos.networks import FeatureMLP, LineOfSightCritic, critic_apply
+from demaddpg.algos.common import AlgoSpec, policy_actions
+from demaddpg.algos.networks import FeatureMLP, LineOfSightCritic
 from demaddpg.envs import PAIR_FEATURES, ObservationLayout, make, observation_layout, observe, threat
 from demaddpg.envs.core import Env
 from demaddpg.envs.line_of_sight import ELLIPSE_CLIP, center_semi_axes, pair_features
 from demaddpg.training.config import TrainConfig, resolve
 from demaddpg.training.loop import make_trainer
 from demaddpg.training.schedule import algo_spec, make_plan
+
+from critic_checks import assert_each_actor_value_swaps_in_its_own_action_alone
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
@@ -229,24 +231,9 @@ def test_the_actors_values_of_the_los_critic_swap_in_each_agents_own_action_alon
     assert spec.layout == observation_layout(env) and spec.num_visible == 5
     assert isinstance(spec.global_critic_model, LineOfSightCritic) and isinstance(spec.actor_model, FeatureMLP)
     learner = de_maddpg.init(spec, jax.random.key(0))
-    b = 5
-    keys = jax.random.split(jax.random.key(1), 3)
-    _, env_states = jax.vmap(env.reset)(jax.random.split(keys[0], b))
-    batch = type("Batch", (), {})()
-    batch.obs = jax.vmap(lambda s: observe(env.params, s))(env_states)
-    batch.actions = jax.random.uniform(keys[1], (b, 4, 2), minval=-1, maxval=1)
-    batch.goal = jnp.zeros((b, env.goal_dim))
-    assert policy_actions(spec, learner.actors, batch.obs).shape == (b, 4, 2)
-    own = jax.random.uniform(keys[2], (b, 4, 2), minval=-1, maxval=1)
-    q_global, _ = de_maddpg.critic_values(spec, learner, batch, own)
-    critic = first_twin(learner.global_critic)
-    for i in range(4):
-        joint = batch.actions.at[:, i].set(own[:, i])
-        expected = critic_apply(spec.global_critic_model, critic, central_inputs(spec, batch.obs, joint, batch.goal))
-        np.testing.assert_allclose(q_global[i], expected, rtol=1e-5, atol=1e-6)
-    jac = jax.jacobian(lambda a: de_maddpg.critic_values(spec, learner, batch, a)[0].sum(-1))(own)  # [N(i), B, N, A]
-    assert np.abs(np.asarray(jac) * (1 - np.eye(4))[:, None, :, None]).max() == 0.0
-    assert np.abs(np.asarray(jac)[np.arange(4), :, np.arange(4)]).max() > 0
+    obs = jax.vmap(lambda s: observe(env.params, s))(jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 5))[1])
+    assert policy_actions(spec, learner.actors, obs).shape == (5, 4, 2)
+    assert_each_actor_value_swaps_in_its_own_action_alone(spec, env, batch_size=5)
 
 
 BASE = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
