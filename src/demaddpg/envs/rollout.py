@@ -10,7 +10,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from demaddpg.envs.core import Env, EnvState
+from demaddpg.envs.core import Env
 from demaddpg.envs.heuristics import Policy
 
 
