@@ -353,3 +353,19 @@ def test_help_lists_every_preset_and_is_quiet_when_its_reader_leaves():
     listed = next(line for line in full.stdout.splitlines() if "Named preset" in line)
     for name in PRESETS:
         assert name in listed
+
+
+def test_resume_and_sweep_units_take_the_writer_lock(interrupted):
+    from demaddpg.training.loop import train_in
+
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, interrupted], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(SystemExit, match=rf"{interrupted} is being written by another process \(pid {holder.pid}"):
+            main(["train", "--resume", interrupted])
+        with pytest.raises(rundir.RunBusy):
+            train_in(rundir.read_config(interrupted), interrupted)  # what a sweep unit runs
+    finally:
+        holder.kill()
+        holder.wait()
+    assert rundir.read_metrics(interrupted)[-1]["episode"] == "4"
