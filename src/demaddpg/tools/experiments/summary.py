@@ -15,7 +15,6 @@ are pooled either way.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 
@@ -43,8 +42,7 @@ def read_curves(units: list[Unit]) -> dict:
     and, per metric, [T, S] over all its seeds."""
     per_run = []
     for unit in units:
-        with open(os.path.join(unit.run_dir, "metrics.csv")) as fh:
-            rows = list(csv.DictReader(fh))
+        rows = rundir.read_metrics(unit.run_dir)
         episodes = sorted({int(r["episode"]) for r in rows})
         run = {"episode": np.array(episodes)}
         for metric in CURVE_METRICS:
@@ -135,10 +133,8 @@ def write_summary(sweep_dir: str, out_dir: str) -> str:
                 if not all(os.path.isfile(path) for path in paths):
                     lines.append(f"| {option} | {algo} | (training) | | | | |")
                     continue
-                files = []
-                for path in paths:
-                    with open(path) as fh:
-                        files.append(json.load(fh))
+                files = [rundir.read_run_file(path, json.loads, "an evaluation of `demaddpg evaluate` (JSON)")
+                         for path in paths]
                 learned = {m: pooled(files, "learned", m) for m in CURVE_METRICS + ("residual_threat",)}
                 per_seed = ", ".join(f"{v:.2f}" for v in learned["global_return"]["per_seed"])
                 lines.append(f"| {option} | {algo} | {cell_text(learned['global_return'])} | {per_seed} | "

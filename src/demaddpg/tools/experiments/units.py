@@ -224,11 +224,10 @@ def lost_result(unit: Unit, exc: BaseException, what: str) -> UnitResult:
 
 
 def read_json(path: str) -> dict | None:
-    """The JSON file at `path`, or None where there is none."""
+    """The JSON file at `path`, or None where there is none (RunFileError naming it if it is not JSON)."""
     if not os.path.isfile(path):
         return None
-    with open(path) as f:
-        return json.load(f)
+    return rundir.read_run_file(path, json.loads, "a JSON object written by `demaddpg sweep`")
 
 
 __all__ = ["CELLS", "DEFAULT_CPU_LAYOUT", "GPU_LAYOUT", "Layout", "PLAN", "STARTED", "STATUS", "UNIT_STATES", "Unit",
