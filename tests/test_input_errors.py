@@ -18,7 +18,7 @@ import pytest
 from demaddpg.envs import make
 from demaddpg.envs.scenarios import ScenarioParams
 from demaddpg.tools.cli import main
-from demaddpg.training import TrainConfig, resolve, resume_run, train_run
+from demaddpg.training import TrainConfig, resolve, train_run
 from demaddpg.training import rundir
 from demaddpg.training.config import PRESETS
 from demaddpg.training.host_env import load_factory
@@ -281,26 +281,27 @@ def test_a_garbled_config_is_refused_naming_it(interrupted, garbage):
         assert_one_line_naming(error.value, path)
 
 
-def test_truncated_parameters_are_refused_naming_the_file(tmp_path, one_chunk_run):
+def test_truncated_parameters_are_refused_naming_the_file(interrupted, tmp_path):
     import shutil
 
-    run = str(tmp_path / "run")
-    shutil.copytree(one_chunk_run, run)
-    resume_run(run)
-    params = os.path.join(run, rundir.PARAMS)
-    data = open(params, "rb").read()
-    open(params, "wb").write(data[:100])
+    params = os.path.join(interrupted, rundir.PARAMS)
+    open(params, "wb").write(open(os.path.join(interrupted, rundir.CHECKPOINT), "rb").read()[:100])
     with pytest.raises(SystemExit) as error:
-        main(["evaluate", run, "--episodes", "2"])
+        main(["evaluate", interrupted, "--episodes", "2"])
     assert_one_line_naming(error.value, params)
+    assert "does not hold the final learners of every seed" in str(error.value)
 
     policy = str(tmp_path / "policy")
     os.makedirs(policy)
-    for name in (rundir.CONFIG, rundir.POLICY):
-        shutil.copyfile(os.path.join(run, name), os.path.join(policy, name))
+    shutil.copyfile(os.path.join(interrupted, rundir.CONFIG), os.path.join(policy, rundir.CONFIG))
+    open(os.path.join(policy, rundir.POLICY), "w").write(json.dumps({"seed_indices": [0, 1]}))
     with pytest.raises(SystemExit) as error:  # an exported policy is never advised to resume
         main(["evaluate", policy, "--episodes", "2"])
     assert "actors.msgpack is missing" in str(error.value) and "--resume" not in str(error.value)
+    open(os.path.join(policy, rundir.ACTORS), "wb").write(b"\x81\xa1")
+    with pytest.raises(SystemExit) as error:
+        main(["evaluate", policy, "--episodes", "2"])
+    assert_one_line_naming(error.value, os.path.join(policy, rundir.ACTORS))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -344,16 +345,16 @@ def test_the_current_directory_is_importable_for_env(tmp_path, monkeypatch):
 # The CLI's help
 
 
-def test_help_lists_every_preset_and_is_quiet_when_its_reader_leaves():
+def test_help_lists_every_preset_and_is_quiet_when_its_reader_leaves(capsys, monkeypatch):
     result = subprocess.run(f"{sys.executable} -m demaddpg.tools.cli train --help | head -n 1", shell=True,
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and result.stdout.strip() and result.stderr == ""
-    full = subprocess.run([sys.executable, "-m", "demaddpg.tools.cli", "train", "--help"], capture_output=True,
-                          text=True, timeout=120, env={**os.environ, "COLUMNS": "400"})
-    listed = next(line for line in full.stdout.splitlines() if "Named preset" in line)
+    monkeypatch.setenv("COLUMNS", "400")
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    listed = next(line for line in capsys.readouterr().out.splitlines() if "Named preset" in line)
     for name in PRESETS:
         assert name in listed
-
 
 def test_resume_and_sweep_units_take_the_writer_lock(interrupted):
     from demaddpg.training.loop import train_in
