@@ -82,6 +82,9 @@ def test_bench_updates_rows_and_phase_parts():
     assert [p["part"] for p in parts] == ["sample (global critic)", "global critic step", "priority update",
                                           "sample (uniform)", "local critic + actor step"]
     assert [p["calls_per_phase"] for p in parts] == [4, 4, 4, 2, 2]  # the paper's 4 global, 2 local steps (E = 1)
+    (los,), _ = bench_updates(UpdatesBench(batch_size=32, phases=1, repeats=1, capacity=256, variants="de_maddpg+td3+per",
+                                           global_critic="los", actor_features="los"))
+    assert los["gflop_per_phase"] > rows[0]["gflop_per_phase"]  # the paper's MLP is one part of the los critic
 
 
 @pytest.mark.slow  # a benchmark: trains paper-sized chunks

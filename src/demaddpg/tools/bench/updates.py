@@ -49,6 +49,10 @@ class UpdatesBench:
     """Timings of `phases` phases per variant; the best is reported (this machine's runs vary)."""
     breakdown: bool = False
     """Also time a DE-MADDPG phase's parts alone on a fixed minibatch: where the phase's time goes."""
+    global_critic: str = "mlp"
+    """DE-MADDPG variants: their global critic (mlp, entity, los; `train --global-critic`)."""
+    actor_features: str = "none"
+    """DE-MADDPG variants: what their actors read besides the observation (none, los; `train --actor-features`)."""
 
 
 @dataclass(frozen=True)
@@ -123,8 +127,11 @@ def bench_updates(args: UpdatesBench) -> tuple[list[dict], list[dict]]:
     machine_rate = matmul_rate()
     rows, parts = [], []
     for variant in args.variants.split(","):
-        config = resolve(dataclasses.replace(variant_config(variant), scenario=args.scenario, batch_size=args.batch_size,
-                                             num_envs=1, episodes=args.capacity // 25 + 1, learning_starts=args.batch_size))
+        networks = ({"global_critic": args.global_critic, "actor_features": args.actor_features}
+                    if variant.startswith("de_maddpg") else {})
+        config = resolve(dataclasses.replace(variant_config(variant, **networks), scenario=args.scenario,
+                                             batch_size=args.batch_size, num_envs=1,
+                                             episodes=args.capacity // 25 + 1, learning_starts=args.batch_size))
         env = make_env(config)
         plan = make_plan(config, env.max_steps)
         spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
