@@ -137,11 +137,6 @@ def check_fields(obj, rules: dict[str, Rule], label: Callable[[str], str] = str,
         check_value(label(f.name), getattr(obj, f.name), annotations[f.name], rules[f.name])
 
 
-def missing_rules(cls, rules: dict[str, Rule]) -> list[str]:
-    """Fields of the dataclass `cls` without a rule (a new field must say what it allows)."""
-    return [f.name for f in dataclasses.fields(cls) if f.name not in rules]
-
-
 __all__ = ["ANY", "COUNT", "FINITE", "FINITE_POINTS", "NON_NEGATIVE", "POSITIVE", "UNIT", "Rule", "at_least",
            "check_fields", "check_value", "closed", "describe", "each", "greater_than", "half_open",
-           "integers", "missing_rules", "one_of", "type_ok"]
+           "integers", "one_of", "type_ok"]

@@ -10,7 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
-from demaddpg.validation import (ANY, COUNT, FINITE, FINITE_POINTS, NON_NEGATIVE, POSITIVE, UNIT, Rule, check_fields,
+from demaddpg.validation import (ANY, COUNT, FINITE_POINTS, NON_NEGATIVE, POSITIVE, UNIT, Rule, check_fields,
                                  closed, integers, one_of)
 
 Point = tuple[float, float]

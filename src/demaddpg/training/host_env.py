@@ -218,5 +218,6 @@ def checked_factory(env_fn: Callable[[], object], name: str) -> Callable[[], obj
 
 
 def _one_line(error: BaseException) -> str:
-    return " ".join(f"{type(error).__name__}: {error}".split()) if not isinstance(error, ValueError) \
-        else " ".join(str(error).split())
+    """The error on one line; our own ValueErrors without their type name."""
+    text = str(error) if isinstance(error, ValueError) else f"{type(error).__name__}: {error}"
+    return " ".join(text.split())

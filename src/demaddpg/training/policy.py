@@ -64,7 +64,8 @@ class RunActors:
 
 
 def _actor_template(trainer: Trainer, seeds: int):
-    return jax.tree.map(lambda s: np.zeros((seeds,) + s.shape[1:], s.dtype), state_template(trainer).learner.actors)
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct((seeds,) + s.shape[1:], s.dtype),
+                        state_template(trainer).learner.actors)
 
 
 def read_seed_indices(path: str, seeds: int) -> tuple[int, ...]:
@@ -89,8 +90,8 @@ def load_run_actors(path: str, env_fn: Callable[[], object] | None = None) -> Ru
         return RunActors(trainer, learner.actors, tuple(range(trainer.config.seeds)))
     if os.path.isfile(actors_file):
         indices = read_seed_indices(path, trainer.config.seeds)
-        template = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _actor_template(trainer, len(indices)))
-        actors = rundir.load_learner(actors_file, template, f"the actors of {len(indices)} seed(s) (flax msgpack)")
+        actors = rundir.load_learner(actors_file, _actor_template(trainer, len(indices)),
+                                     f"the actors of {len(indices)} seed(s) (flax msgpack)")
         return RunActors(trainer, actors, indices)
     if os.path.isfile(os.path.join(path, rundir.POLICY)):
         raise rundir.RunFileError(f"{path} is a policy directory ({rundir.POLICY}) whose {ACTORS} is missing; export "

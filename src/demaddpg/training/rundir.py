@@ -143,21 +143,12 @@ def make_directory(path: str) -> None:
     try:
         os.makedirs(path, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        blocking = next((p for p in _ancestors(path) if os.path.exists(p) and not os.path.isdir(p)), path)
+        blocking = os.path.abspath(path)
+        while not os.path.exists(blocking):  # the nearest existing ancestor: the file in the way
+            blocking = os.path.dirname(blocking)
         raise ValueError(f"cannot create the directory {path}: {blocking} is a file, not a directory") from None
     except PermissionError as error:
         raise ValueError(f"cannot create the directory {path}: {error.strerror}") from None
-
-
-def _ancestors(path: str):
-    path = os.path.abspath(path)
-    parts = []
-    while True:
-        parts.append(path)
-        parent = os.path.dirname(path)
-        if parent == path:
-            return reversed(parts)
-        path = parent
 
 
 @contextmanager
