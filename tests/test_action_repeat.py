@@ -18,7 +18,7 @@ import pytest
 
 from demaddpg.envs import make
 from demaddpg.envs.rollout import episode
-from demaddpg.training.config import TrainConfig, resolve
+from demaddpg.training.config import train_config, resolve
 from demaddpg.training.schedule import make_plan
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
@@ -120,18 +120,18 @@ def test_bad_action_repeat_is_refused():
     with pytest.raises(ValueError, match="action_repeat must be an integer >= 1"):
         make("shopping_mall", action_repeat=0)
     with pytest.raises(ValueError, match="action_repeat must be >= 1"):
-        resolve(TrainConfig(action_repeat=0, episodes=100))
+        resolve(train_config(action_repeat=0, episodes=100))
     with pytest.raises(ValueError, match="--action-repeat 5 applies to the built-in scenarios only"):
-        resolve(TrainConfig(env="test_own_env:line_env", action_repeat=5, episodes=100))
+        resolve(train_config(env="test_own_env:line_env", action_repeat=5, episodes=100))
 
 
 def test_the_schedule_counts_decisions_and_keeps_a_phase_per_episode():
-    config = resolve(TrainConfig(action_repeat=5, episodes=1000, learning_starts=2048))
+    config = resolve(train_config(action_repeat=5, episodes=1000, learning_starts=2048))
     plan = make_plan(config, make("shopping_mall", action_repeat=5).max_steps)
     assert plan.max_steps == 5 and plan.segment_steps == 5  # train_every 25 env steps = 5 decisions
     assert (plan.critic_steps, plan.actor_steps) == (4 * 8, 2 * 8)
     assert plan.total_transitions == 1000 * 5 * 1  # episodes x decisions, E envs included in segments
-    interval = resolve(TrainConfig(action_repeat=3, schedule="interval", episodes=1000, learning_starts=2048))
+    interval = resolve(train_config(action_repeat=3, schedule="interval", episodes=1000, learning_starts=2048))
     interval_plan = make_plan(interval, 9)
     # global every 4 env steps -> 2 decisions, local every 2 -> 1 decision: segments of 2 decisions.
     assert (interval_plan.segment_steps, interval_plan.critic_steps, interval_plan.actor_steps) == (2, 8, 16)
@@ -166,7 +166,7 @@ def test_a_held_goal_is_reached_and_kept():
 
 def test_goal_actions_and_the_greedy_guide_are_refused_together():
     with pytest.raises(ValueError, match="--guided-fraction needs --action-space force"):
-        resolve(TrainConfig(action_space="goal", guided_fraction=0.25, episodes=100))
+        resolve(train_config(action_space="goal", guided_fraction=0.25, episodes=100))
     with pytest.raises(ValueError, match="unknown action_space 'torque'; valid: force, goal"):
         make("shopping_mall", action_space="torque")
 
@@ -177,18 +177,18 @@ def test_a_run_is_judged_against_scripted_policies_acting_with_forces_every_step
     from demaddpg.training.evaluation import evaluate_run
     from demaddpg.training.loop import train_run
 
-    config = TrainConfig(preset="smoke", episodes=40, num_envs=4, batch_size=64, hidden=(16, 16), eval_every=40,
+    config = train_config(preset="smoke", episodes=40, num_envs=4, batch_size=64, hidden=(16, 16), eval_every=40,
                          eval_episodes=4, final_eval_episodes=8, learning_starts=64, **overrides,
                          scenario="random_landmarks", progress=False, run_root=str(tmp_path))
     run = train_run(config)
     saved = json.load(open(os.path.join(run, "config.json")))
-    assert all(saved[k] == v for k, v in overrides.items())
+    assert all(saved["task"][k] == v for k, v in overrides.items())
     repeated = evaluate_run(run, episodes=16, baselines=True)
     # The same learner, evaluated as if its actions were forces of every step: only the learned row may change.
     plain_run = str(tmp_path / "plain")
     shutil.copytree(run, plain_run)
     with open(os.path.join(plain_run, "config.json"), "w") as f:
-        json.dump(dict(saved, action_repeat=1, action_space="force"), f)
+        json.dump(dict(saved, task=dict(saved["task"], action_repeat=1, action_space="force")), f)
     plain = evaluate_run(plain_run, episodes=16, baselines=True)
     for name in ("noop", "random", "greedy"):
         assert repeated["policies"][name] == plain["policies"][name]

@@ -3,7 +3,6 @@ variants (SPEC §2), each against numbers computed independently of the update c
 
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +12,7 @@ import pytest
 from demaddpg.algos import baselines, de_maddpg
 from demaddpg.algos.common import AlgoSpec, smooth_target_actions, td_target
 from demaddpg.algos.networks import actor_apply, critic_apply
+from demaddpg.algos.options import AlgorithmOptions
 from demaddpg.algos.replay import Transition, prioritised_replay, uniform_replay
 
 N, O, A, G, B = 2, 3, 2, 4, 2
@@ -36,10 +36,10 @@ base_critic_loss = jit_spec(baselines.critic_loss)
 
 
 def make_spec(**kw) -> AlgoSpec:
-    base = dict(algo="de_maddpg", num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, hidden=(8,), twin=True, per=False,
-                uvfa=False, critic_steps=2, actor_steps=1, batch_size=B, gamma=GAMMA, tau=0.5)
-    base.update(kw)
-    return AlgoSpec(**base)
+    algorithm = AlgorithmOptions(algo="de_maddpg", hidden=(8,), td3=True, gamma=GAMMA, tau=0.5)
+    spec = AlgoSpec(algorithm, num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, critic_steps=2, actor_steps=1,
+                    batch_size=B)
+    return spec.replace(**kw)
 
 
 def random_batch(key, size=B) -> Transition:
@@ -111,22 +111,22 @@ def test_clipped_local_targets_stay_in_the_return_range_of_their_rewards():
 
 def test_clip_local_targets_resolves_to_the_reward_range_and_is_checked():
     from demaddpg.envs import make
-    from demaddpg.training.config import TrainConfig, resolve
+    from demaddpg.training.config import train_config, resolve
     from demaddpg.training.schedule import algo_spec, make_plan
 
     env = make("shopping_mall")
     for repeat, low in ((1, -20.0), (5, -100.0)):  # gamma 0.95: -k / (1 - gamma)
-        config = resolve(TrainConfig(clip_local_targets=True, action_repeat=repeat, episodes=4000))
+        config = resolve(train_config(clip_local_targets=True, action_repeat=repeat, episodes=4000))
         spec = algo_spec(config, make_plan(config, env.max_steps), 4, env.obs_dim, 2, env.goal_dim)
         np.testing.assert_allclose(spec.local_target_range, (low, 0.0), rtol=1e-6)
-    assert algo_spec(resolve(TrainConfig(episodes=4000)), make_plan(resolve(TrainConfig(episodes=4000)), 25), 4,
+    assert algo_spec(resolve(train_config(episodes=4000)), make_plan(resolve(train_config(episodes=4000)), 25), 4,
                      env.obs_dim, 2, env.goal_dim).local_target_range is None
     with pytest.raises(ValueError, match="--clip-local-targets applies to de_maddpg"):
-        resolve(TrainConfig(algo="maddpg", clip_local_targets=True))
+        resolve(train_config(algo="maddpg", clip_local_targets=True))
 
 
 def test_baseline_target_uses_entangled_reward_and_twin_minimum():
-    spec = make_spec(algo="maddpg", twin=True, target_noise=0.0)
+    spec = make_spec(algo="maddpg", td3=True, target_noise=0.0)
     learner = base_init(spec, jax.random.key(0))
     learner = learner.replace(target_critics=constant_output(learner.target_critics, [[1.0, 3.0], [-2.0, 0.5]]))
     online = constant_output(learner.critics, [[0.0, 0.1], [0.2, 0.3]])
@@ -150,7 +150,7 @@ def test_target_policy_smoothing_is_clipped():
 
 
 def test_per_importance_weights_in_loss():
-    spec = make_spec(twin=False, per=True)
+    spec = make_spec(td3=False, per=True)
     learner = de_init(spec, jax.random.key(0))
     learner = learner.replace(target_global_critic=constant_output(learner.target_global_critic, [0.0]))
     online = constant_output(learner.global_critic, [0.5])
@@ -215,7 +215,7 @@ def test_global_weight_scales_only_the_global_term():
     learner = de_init(spec, jax.random.key(4))
     batch = random_batch(jax.random.key(5))
     q_global, q_local = de_maddpg.actor_objectives(spec, learner.actors, learner, batch)
-    weighted = de_maddpg.actor_loss(dataclasses.replace(spec, global_weight=3.0), learner.actors, learner, batch)
+    weighted = de_maddpg.actor_loss(spec.replace(global_weight=3.0), learner.actors, learner, batch)
     np.testing.assert_allclose(weighted, -np.sum(3.0 * np.asarray(q_global) + np.asarray(q_local)), rtol=1e-6)
 
 
@@ -225,7 +225,7 @@ def test_value_scale_and_grad_norm_balance_divide_each_critic_by_its_own_scale()
     batch = random_batch(jax.random.key(5), 8)
     own = de_maddpg.policy_actions(spec, learner.actors, batch.obs)
     q_global, q_local = (np.asarray(q) for q in de_maddpg.critic_values(spec, learner, batch, own))  # [N, B]
-    value = de_maddpg.actor_loss(dataclasses.replace(spec, critic_balance="value-scale"), learner.actors, learner, batch)
+    value = de_maddpg.actor_loss(spec.replace(critic_balance="value-scale"), learner.actors, learner, batch)
     expected = -np.sum(q_global.mean(-1) / (q_global.std(-1) + 1e-6) + q_local.mean(-1) / (q_local.std(-1) + 1e-6))
     np.testing.assert_allclose(value, expected, rtol=1e-5)
     # grad-norm: mean over the batch of |dQ/da_i| at the policy action, by direct differentiation per sample.
@@ -235,7 +235,7 @@ def test_value_scale_and_grad_norm_balance_divide_each_critic_by_its_own_scale()
             for c, pick in enumerate((0, 1)):
                 f = lambda a: de_maddpg.critic_values(spec, learner, batch, own.at[b, i].set(a))[pick][i, b]
                 norms[c, i] += np.linalg.norm(jax.grad(f)(own[b, i])) / 8
-    grad = de_maddpg.actor_loss(dataclasses.replace(spec, critic_balance="grad-norm"), learner.actors, learner, batch)
+    grad = de_maddpg.actor_loss(spec.replace(critic_balance="grad-norm"), learner.actors, learner, batch)
     expected = -np.sum(q_global.mean(-1) / (norms[0] + 1e-6) + q_local.mean(-1) / (norms[1] + 1e-6))
     np.testing.assert_allclose(grad, expected, rtol=1e-4)
 
@@ -281,8 +281,8 @@ def adam_count(opt_state) -> np.ndarray:
 def test_matd3_with_identical_twins_no_smoothing_and_delay_one_is_maddpg():
     """Twin critics that start equal stay equal (each twin's loss term only moves that twin), their
     minimum is either, σ = 0 smoothing is no smoothing, and delay 1 is MADDPG's schedule."""
-    maddpg = make_spec(algo="maddpg", twin=False, critic_steps=2, actor_steps=2, batch_size=16)
-    matd3 = dataclasses.replace(maddpg, algo="matd3", twin=True, target_noise=0.0)
+    maddpg = make_spec(algo="maddpg", td3=False, critic_steps=2, actor_steps=2, batch_size=16)
+    matd3 = maddpg.replace(algo="matd3", td3=True, target_noise=0.0)
     replay = uniform_replay(64, 16)
     buffer = filled(replay, jax.random.key(0))
     single = base_init(maddpg, jax.random.key(1))
@@ -300,7 +300,7 @@ def test_matd3_with_identical_twins_no_smoothing_and_delay_one_is_maddpg():
         twin_k = jax.tree.map(lambda x: x[:, k:k + 1], out_twin.critics)
         for x, y in zip(jax.tree.leaves(out_single.critics), jax.tree.leaves(twin_k)):
             np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    smoothed = dataclasses.replace(matd3, target_noise=0.2)
+    smoothed = matd3.replace(target_noise=0.2)
     out_smoothed, _, _ = jax.jit(lambda l: baselines.train_phase(smoothed, replay, l, buffer, key, 0.4))(twin)
     assert any(_changed(out_twin.critics, out_smoothed.critics))
 
@@ -322,7 +322,7 @@ def test_de_maddpg_phase_makes_the_scheduled_steps(critic_steps, actor_steps):
 def test_de_maddpg_phase_is_two_global_steps_then_one_local_step():
     """The policy delay: a phase of 2 global and 1 local + actor step equals those steps by hand,
     in that order, with the phase's documented key use."""
-    spec = make_spec(twin=False, per=True, critic_steps=2, actor_steps=1, batch_size=16)
+    spec = make_spec(td3=False, per=True, critic_steps=2, actor_steps=1, batch_size=16)
     replay = prioritised_replay(64, 16)
     buffer = filled(replay, jax.random.key(0))
     learner = de_init(spec, jax.random.key(1))
@@ -355,7 +355,7 @@ def test_de_maddpg_phase_is_two_global_steps_then_one_local_step():
 
 
 def test_baseline_phase_delays_the_actor_and_reuses_the_last_critic_batch():
-    spec = make_spec(algo="matd3", twin=True, critic_steps=4, actor_steps=2, batch_size=16)
+    spec = make_spec(algo="matd3", td3=True, critic_steps=4, actor_steps=2, batch_size=16)
     replay = uniform_replay(64, 16)
     learner = base_init(spec, jax.random.key(1))
     new, _, _ = jax.jit(lambda l: baselines.train_phase(spec, replay, l, filled(replay, jax.random.key(0)),
@@ -363,13 +363,13 @@ def test_baseline_phase_delays_the_actor_and_reuses_the_last_critic_batch():
     np.testing.assert_array_equal(adam_count(new.critic_opt), np.full((N, 2), 4))
     np.testing.assert_array_equal(adam_count(new.actor_opt), [2] * N)
     with pytest.raises(ValueError, match=r"critic steps \(3\) to be a multiple of actor steps \(2\)"):
-        baselines.train_phase(dataclasses.replace(spec, critic_steps=3), replay, learner,
+        baselines.train_phase(spec.replace(critic_steps=3), replay, learner,
                               filled(replay, jax.random.key(0)), jax.random.key(3), 0.4)
 
 
 def test_ddpg_critics_read_own_observation_and_maddpg_the_joint_one():
-    ddpg, maddpg = make_spec(algo="ddpg", twin=False), make_spec(algo="maddpg", twin=False)
+    ddpg, maddpg = make_spec(algo="ddpg", td3=False), make_spec(algo="maddpg", td3=False)
     width = lambda spec: base_init(spec, jax.random.key(0)).critics["params"]["hidden_0"]["kernel"].shape[-2]
     assert width(ddpg) == O + A and width(maddpg) == N * (O + A)
-    uvfa = dataclasses.replace(maddpg, uvfa=True)
+    uvfa = maddpg.replace(uvfa=True)
     assert width(uvfa) == N * (O + A) + G

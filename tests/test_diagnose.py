@@ -21,7 +21,7 @@ from demaddpg.tools.research.diagnose import (
     DIAGNOSIS, HORIZON, RADII, collect, diagnose_run, diagnosis_key, discounted_returns, episode_keys,
     format_diagnosis, summarise,
 )
-from demaddpg.training import TrainConfig, train_run
+from demaddpg.training import TrainConfig, train_config, train_run
 from demaddpg.training.config import make_env
 from demaddpg.training.loop import load_run_learner
 
@@ -34,7 +34,7 @@ EPISODES = 4
 def diagnosed(tmp_path_factory, fast_compile):
     root = tmp_path_factory.mktemp("diag")
     # test_train's TINY config: its compiled programs come from the shared XLA cache.
-    run_dir = train_run(TrainConfig(
+    run_dir = train_run(train_config(
         algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
         hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
         progress=False, run_root=str(root)))
@@ -65,7 +65,7 @@ def q_global(d, obs, actions, goal):
 def q_local(d, i, obs_i, action_i, goal):
     spec, learner = d["trainer"].spec, d["learner"]
     critic = jax.tree.map(lambda x: x[i], learner.local_critics)
-    x = jnp.concatenate([obs_i, action_i] + ([goal] if spec.uvfa else []))
+    x = jnp.concatenate([obs_i, action_i] + ([goal] if spec.algorithm.uvfa else []))
     return critic_apply(spec.critic_model, critic, x)
 
 
@@ -89,7 +89,7 @@ def test_report_equals_summary_of_its_episodes(diagnosed):
     """The report is the summary of the per-step arrays (which the hand-rollout tests below
     replay from diagnosis_key(config, 0))."""
     d = diagnosed
-    summary = summarise(d["arrays"], d["trainer"].spec, d["trainer"].config.gamma, d["env"].max_steps)
+    summary = summarise(d["arrays"], d["trainer"].spec, d["trainer"].config.algorithm.gamma, d["env"].max_steps)
     assert json.dumps(summary, sort_keys=True) == json.dumps({k: d["report"][k] for k in summary}, sort_keys=True)
 
 
@@ -97,7 +97,7 @@ def test_monte_carlo_returns_and_q_match_hand_rollouts(diagnosed):
     """Every episode replayed step by step from its keys: Σ_k γ^k r_g and Σ_k γ^k r_l over the
     85-step continuation, and Q_g,1 / Q_l,i at π(s), averaged over the first max_steps states."""
     d = diagnosed
-    env, spec, learner, gamma = d["env"], d["trainer"].spec, d["learner"], d["trainer"].config.gamma
+    env, spec, learner, gamma = d["env"], d["trainer"].spec, d["learner"], d["trainer"].config.algorithm.gamma
     reset_keys, step_keys = episode_keys(diagnosis_key(d["trainer"].config, 0), EPISODES, HORIZON)
     step = jax.jit(lambda k, s, o: env.step(k, s, policy_actions(spec, learner.actors, o)))
     qs = jax.jit(lambda o, s: (q_global(d, o, policy_actions(spec, learner.actors, o), env.goal(s)),
@@ -256,17 +256,17 @@ def test_baseline_agent_critics(tmp_path):
     from demaddpg.algos import baselines
     from demaddpg.training import make_trainer
 
-    trainer = make_trainer(TrainConfig(algo="maddpg", scenario="shopping_mall", hidden=(16,), batch_size=32,
+    trainer = make_trainer(train_config(algo="maddpg", scenario="shopping_mall", hidden=(16,), batch_size=32,
                                        progress=False, run_root=str(tmp_path)))
     spec, env = trainer.spec, make_env(trainer.config)
     learner = baselines.init(spec, jax.random.key(3))
     key = jax.random.key(5)
     arrays = collect(trainer, learner, key, 2, env.max_steps)
-    result = summarise(arrays, spec, trainer.config.gamma, env.max_steps)
+    result = summarise(arrays, spec, trainer.config.algorithm.gamma, env.max_steps)
     assert result["ranking"] is None and set(result["calibration"]) == {"agent"}
     json.dumps(result, allow_nan=False)
     assert "Not applicable" in format_diagnosis(result)
-    G = discounted_returns(arrays["r_total"], arrays["terminated"], trainer.config.gamma)
+    G = discounted_returns(arrays["r_total"], arrays["terminated"], trainer.config.algorithm.gamma)
     assert result["calibration"]["agent"]["mean_G"] == pytest.approx(float(G.mean()), rel=1e-5)
     assert np.all(arrays["r_total"] == env.alpha * arrays["r_global"][..., None] + (1 - env.alpha) * arrays["r_local"])
     e, t, i = 1, 4, 3

@@ -14,7 +14,7 @@ from demaddpg.algos import de_maddpg
 from demaddpg.algos.networks import EntityCritic
 from demaddpg.envs import ObservationLayout, make, observe
 from demaddpg.envs.line_of_sight import observation_entities
-from demaddpg.training.config import TrainConfig, resolve
+from demaddpg.training.config import train_config, resolve
 from demaddpg.training.loop import make_trainer
 from demaddpg.training.schedule import algo_spec, make_plan
 
@@ -93,7 +93,7 @@ def test_a_wrong_layout_is_refused():
 
 
 def entity_spec():
-    config = resolve(TrainConfig(algo="de_maddpg", td3=True, scenario="random_landmarks", global_critic="entity",
+    config = resolve(train_config(algo="de_maddpg", td3=True, scenario="random_landmarks", global_critic="entity",
                                  hidden=(16, 16), episodes=200, learning_starts=2048))
     env = make("random_landmarks")
     return algo_spec(config, make_plan(config, env.max_steps), env.num_agents, env.obs_dim, env.action_dim,
@@ -117,7 +117,7 @@ def optimised():
 
 @pytest.mark.slow  # trains with the relational critic, optimised: a minute and a half
 def test_a_run_trains_with_the_entity_critic_and_the_option_is_checked(optimised):
-    config = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
+    config = train_config(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                          buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,
                          global_critic="entity", progress=False)
     trainer = make_trainer(config)
@@ -131,11 +131,11 @@ def test_a_run_trains_with_the_entity_critic_and_the_option_is_checked(optimised
     assert max(jax.tree.leaves(moved)) > 0
     for bad in (dict(algo="maddpg"), dict(global_critic="attention")):
         with pytest.raises(ValueError, match="global.critic"):
-            make_trainer(dataclasses.replace(config, **bad))
+            make_trainer(config.replace(**bad))
 
 
 def test_the_entity_critic_is_refused_where_it_does_not_apply():
-    config = TrainConfig(algo="de_maddpg", global_critic="entity", episodes=8, batch_size=32, learning_starts=50)
+    config = train_config(algo="de_maddpg", global_critic="entity", episodes=8, batch_size=32, learning_starts=50)
     for bad in (dict(algo="maddpg"), dict(global_critic="attention")):
         with pytest.raises(ValueError, match="global.critic"):
-            resolve(dataclasses.replace(config, **bad))
+            resolve(config.replace(**bad))

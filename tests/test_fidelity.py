@@ -14,7 +14,7 @@ from demaddpg.tools.experiments.presets import FIDELITY_OPTIONS, PRESETS, fideli
 from demaddpg.tools.experiments.summary import write_summary
 from demaddpg.tools.experiments.units import Layout, eval_path, unit_done
 from demaddpg.training import rundir
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import train_config
 
 VMAP = Layout(vmap_seeds=True)
 
@@ -27,7 +27,7 @@ def test_fidelity_presets_are_the_grid_of_scenes_options_and_algorithms(tmp_path
     reference = units[-1]
     assert reference.run_dir == os.path.join(str(tmp_path), "cells", "random_landmarks_reference", "paper", "ddpg",
                                              "vmap2")
-    assert reference.config == TrainConfig(
+    assert reference.config == train_config(
         scenario="random_landmarks", env_overrides={"layout": "reference"}, algo="ddpg", seed=0, seeds=2,
         episodes=3000, batch_size=2048, hidden=(64, 64), learning_starts=10_000, eval_every=200, eval_episodes=100,
         final_eval_episodes=500, progress=False)

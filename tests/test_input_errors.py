@@ -18,14 +18,14 @@ import pytest
 from demaddpg.envs import make
 from demaddpg.envs.scenarios import ScenarioParams
 from demaddpg.tools.cli import main
-from demaddpg.training import TrainConfig, resolve, train_run
+from demaddpg.training import resolve, train_config, train_run
 from demaddpg.training import rundir
-from demaddpg.training.config import PRESETS
+from demaddpg.training.config import GROUPS, OPTIONS, PRESETS
 from demaddpg.training.host_env import load_factory
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
-TINY = TrainConfig(
+TINY = train_config(
     algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
     hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
     progress=False,
@@ -94,20 +94,19 @@ def assert_one_line_naming(error: BaseException, name: str):
 
 
 def test_every_field_is_covered_by_these_tables():
-    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    assert set(OUT_OF_RANGE_TRAIN) | NO_RANGE_TRAIN == train_fields
+    assert set(OUT_OF_RANGE_TRAIN) | NO_RANGE_TRAIN == set(OPTIONS)
     scene_fields = {f.name for f in dataclasses.fields(ScenarioParams)}
     assert set(OUT_OF_RANGE_SCENE) | NO_RANGE_SCENE == scene_fields
 
 
-TRAIN_HINTS = typing.get_type_hints(TrainConfig)
+TRAIN_HINTS = {name: typing.get_type_hints(GROUPS[group])[field] for name, (group, field) in OPTIONS.items()}
 SCENE_HINTS = typing.get_type_hints(ScenarioParams)
 
 
 @pytest.mark.parametrize("name", sorted(TRAIN_HINTS))
 def test_a_wrongly_typed_option_is_refused_naming_it(name):
     with pytest.raises(ValueError) as error:
-        resolve(dataclasses.replace(TINY, **{name: wrong_type(TRAIN_HINTS[name])}))
+        resolve(TINY.replace(**{name: wrong_type(TRAIN_HINTS[name])}))
     assert_one_line_naming(error.value, name)
 
 
@@ -115,7 +114,7 @@ def test_a_wrongly_typed_option_is_refused_naming_it(name):
 def test_an_option_out_of_its_range_is_refused_naming_it_and_the_value(name):
     value = OUT_OF_RANGE_TRAIN[name]
     with pytest.raises(ValueError) as error:
-        resolve(dataclasses.replace(TINY, **{name: value}))
+        resolve(TINY.replace(**{name: value}))
     assert_one_line_naming(error.value, name)
     assert repr(value) in str(error.value) or str(value) in str(error.value)
 
@@ -228,7 +227,7 @@ def test_concurrent_atomic_writes_never_share_a_temporary_file(tmp_path):
 def one_chunk_run(tmp_path_factory):
     """A run interrupted after its first chunk (a checkpoint, metrics of episode 4), copied per test."""
     root = tmp_path_factory.mktemp("runs")
-    return train_run(dataclasses.replace(TINY, run_root=str(root)), max_chunks=1)
+    return train_run(TINY.replace(run_root=str(root)), max_chunks=1)
 
 
 @pytest.fixture

@@ -18,10 +18,11 @@ import pytest
 from demaddpg.algos import de_maddpg
 from demaddpg.algos.common import AlgoSpec, policy_actions
 from demaddpg.algos.networks import FeatureMLP, LineOfSightCritic
+from demaddpg.algos.options import AlgorithmOptions, DEMADDPGOptions
 from demaddpg.envs import PAIR_FEATURES, ObservationLayout, make, observation_layout, observe, threat
 from demaddpg.envs.core import Env
 from demaddpg.envs.line_of_sight import ELLIPSE_CLIP, center_semi_axes, pair_features
-from demaddpg.training.config import TrainConfig, resolve
+from demaddpg.training.config import train_config, resolve
 from demaddpg.training.loop import make_trainer
 from demaddpg.training.schedule import algo_spec, make_plan
 
@@ -209,8 +210,8 @@ def test_the_los_critic_and_the_feature_actor_read_the_layout():
 
 
 def test_a_spec_without_a_layout_says_what_is_missing():
-    spec = AlgoSpec(algo="de_maddpg", num_agents=4, obs_dim=34, action_dim=2, goal_dim=4, hidden=(8,), twin=False,
-                    per=False, uvfa=False, critic_steps=1, actor_steps=1, global_critic="los", actor_features="los")
+    spec = AlgoSpec(AlgorithmOptions(hidden=(8,), actor_features="los"), num_agents=4, obs_dim=34, action_dim=2,
+                    goal_dim=4, critic_steps=1, actor_steps=1, de_maddpg=DEMADDPGOptions(global_critic="los"))
     with pytest.raises(ValueError, match="global_critic='los' reads the observation's layout"):
         spec.global_critic_model
     with pytest.raises(ValueError, match="actor_features='los' reads the observation's layout"):
@@ -218,7 +219,7 @@ def test_a_spec_without_a_layout_says_what_is_missing():
 
 
 def los_spec(**fields):
-    config = resolve(TrainConfig(algo="de_maddpg", td3=True, scenario="random_landmarks", global_critic="los",
+    config = resolve(train_config(algo="de_maddpg", td3=True, scenario="random_landmarks", global_critic="los",
                                  actor_features="los", hidden=(16, 16), episodes=200, learning_starts=2048, **fields))
     env = make("random_landmarks")
     return algo_spec(config, make_plan(config, env.max_steps), env.num_agents, env.obs_dim, env.action_dim,
@@ -236,7 +237,7 @@ def test_the_actors_values_of_the_los_critic_swap_in_each_agents_own_action_alon
     assert_each_actor_value_swaps_in_its_own_action_alone(spec, env, batch_size=5)
 
 
-BASE = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
+BASE = train_config(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                    buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,
                    progress=False)
 
@@ -253,14 +254,14 @@ BASE = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2,
 ])
 def test_options_that_do_not_apply_are_refused(bad, why):
     with pytest.raises(ValueError, match=why):
-        resolve(dataclasses.replace(BASE, **bad))
+        resolve(BASE.replace(**bad))
 
 
 def test_the_feature_actor_applies_to_the_baselines_too():
-    config = resolve(dataclasses.replace(BASE, algo="maddpg", td3=False, per=False, actor_features="los"))
-    env = make(config.scenario)
+    config = resolve(BASE.replace(algo="maddpg", td3=False, per=False, actor_features="los"))
+    env = make(config.task.scenario)
     spec = algo_spec(config, make_plan(config, env.max_steps), 4, env.obs_dim, 2, env.goal_dim)
-    assert isinstance(spec.actor_model, FeatureMLP) and spec.global_critic == "mlp"
+    assert isinstance(spec.actor_model, FeatureMLP) and spec.de_maddpg.global_critic == "mlp"
 
 
 @pytest.fixture
@@ -273,7 +274,7 @@ def optimised():
 
 @pytest.mark.slow  # trains with both options, optimised: minutes on 2 cores
 def test_a_run_trains_with_the_los_critic_and_the_los_actor_features(optimised):
-    trainer = make_trainer(dataclasses.replace(BASE, global_critic="los", actor_features="los"))
+    trainer = make_trainer(BASE.replace(global_critic="los", actor_features="los"))
     state = trainer.init(jax.random.key(0))
     before = jax.tree.map(np.array, (state.learner.global_critic, state.learner.actors))  # run_chunk donates
     assert "pair_0" in before[0]["params"]

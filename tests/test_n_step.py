@@ -3,7 +3,6 @@ uses them, and a trainer that stores and learns from them."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -12,7 +11,7 @@ import pytest
 
 from demaddpg.algos import de_maddpg
 from demaddpg.algos.replay import NStepTarget, n_step_targets
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import train_config
 from demaddpg.training.loop import make_trainer
 from test_algos import GAMMA, B, constant_output, de_init, global_critic_loss, hand_batch, make_spec
 
@@ -59,7 +58,7 @@ def test_global_loss_bootstraps_from_the_n_step_target():
 
 @pytest.mark.slow  # compiles and trains an n-step trainer
 def test_trainer_stores_n_step_targets_and_trains():
-    config = TrainConfig(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
+    config = train_config(algo="de_maddpg", td3=True, per=True, episodes=8, num_envs=2, batch_size=32, hidden=(16,),
                          buffer_size=150, eval_every=4, eval_episodes=2, final_eval_episodes=2, learning_starts=50,
                          global_n_step=3, guided_fraction=0.5, progress=False)
     trainer = make_trainer(config)
@@ -70,11 +69,11 @@ def test_trainer_stores_n_step_targets_and_trains():
     size = int(state.buffer.size[0])
     assert size == 150 and np.all(np.isfinite(np.asarray(metrics["critic_loss"])))
     # Every stored discount is γ^m (m <= 3) or 0, and m = 1 targets equal the one-step ones.
-    gammas = [config.gamma**m for m in (1, 2, 3)] + [0.0]
+    gammas = [config.algorithm.gamma**m for m in (1, 2, 3)] + [0.0]
     assert np.all(np.min(np.abs(stored.global_n_step.discount[:, None] - np.array(gammas)), axis=1) < 1e-6)
-    assert np.any(np.isclose(stored.global_n_step.discount, config.gamma**3))
+    assert np.any(np.isclose(stored.global_n_step.discount, config.algorithm.gamma**3))
     with pytest.raises(ValueError, match="de_maddpg"):
-        make_trainer(dataclasses.replace(config, algo="maddpg"))
+        make_trainer(config.replace(algo="maddpg"))
 
 
 @pytest.mark.slow  # compiles a guided trainer
@@ -99,4 +98,4 @@ def test_guided_segments_follow_the_greedy_blocker_with_the_same_noise():
 
 def test_guided_fraction_is_checked():
     with pytest.raises(ValueError, match="guided_fraction"):
-        make_trainer(TrainConfig(guided_fraction=1.5, episodes=8))
+        make_trainer(train_config(guided_fraction=1.5, episodes=8))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 
@@ -13,7 +12,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from demaddpg.tools.cli import main
-from demaddpg.training import TrainConfig, make_trainer, resume_run, train, train_run
+from demaddpg.training import train_config, make_trainer, resume_run, train, train_run
 from demaddpg.training.host_env import EnvInterface
 from demaddpg.training.loop import load_checkpoint
 
@@ -80,7 +79,7 @@ def line_env() -> LineEnv:
     return LineEnv()
 
 
-CONFIG = TrainConfig(algo="de_maddpg", env="line_v0", episode_steps=STEPS, seeds=1, episodes=160, num_envs=2,
+CONFIG = train_config(algo="de_maddpg", env="line_v0", episode_steps=STEPS, seeds=1, episodes=160, num_envs=2,
                      train_every=10, batch_size=64, hidden=(32, 32), global_updates=8, local_updates=8,
                      learning_starts=200, eval_every=80, eval_episodes=4, final_eval_episodes=64,
                      exploration_noise=0.3, progress=False)
@@ -102,7 +101,7 @@ def stored(buffer, count):
 
 def expected(made, segments, num_envs):
     """The host loop's transitions in buffer order: segment, then step, then env."""
-    order = [made[e].log[g * CONFIG.train_every + t] for g in range(segments) for t in range(CONFIG.train_every)
+    order = [made[e].log[g * CONFIG.schedule.train_every + t] for g in range(segments) for t in range(CONFIG.schedule.train_every)
              for e in range(num_envs)]
     return {k: np.array([row[k] for row in order]) for k in order[0]}
 
@@ -121,13 +120,13 @@ def random_local_return(key, episodes=256):
 
 def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
     env_fn, made = maker()
-    run_dir = train_run(dataclasses.replace(CONFIG, run_root=str(tmp_path)), env_fn=env_fn)
-    assert len(made) == CONFIG.seeds * CONFIG.num_envs + 1  # the training envs and one evaluation env
+    run_dir = train_run(CONFIG.replace(run_root=str(tmp_path)), env_fn=env_fn)
+    assert len(made) == CONFIG.run.seeds * CONFIG.schedule.num_envs + 1  # the training envs and one evaluation env
     progress, _, _ = load_checkpoint(run_dir, make_trainer(CONFIG, env_fn))
-    made = made[:CONFIG.seeds * CONFIG.num_envs]
-    total = CONFIG.episodes * STEPS
+    made = made[:CONFIG.run.seeds * CONFIG.schedule.num_envs]
+    total = CONFIG.schedule.episodes * STEPS
     assert int(progress.state.buffer.size[0]) == total == sum(len(env.log) for env in made)
-    want = expected(made, total // (CONFIG.num_envs * CONFIG.train_every), CONFIG.num_envs)
+    want = expected(made, total // (CONFIG.schedule.num_envs * CONFIG.schedule.train_every), CONFIG.schedule.num_envs)
     got = stored(progress.state.buffer, total)
     np.testing.assert_allclose(got.obs, want["obs"], rtol=1e-6)
     np.testing.assert_allclose(got.actions[..., 0], want["actions"], rtol=1e-5, atol=1e-6)
@@ -141,15 +140,15 @@ def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
     assert not np.any(got.terminated[want["truncated"]])
     # After an ending the next stored obs is the fresh episode's, not the final one.
     ends = np.flatnonzero(want["terminated"] | want["truncated"])
-    assert ends.size and not np.allclose(got.obs[ends[0] + CONFIG.num_envs], got.next_obs[ends[0]])
+    assert ends.size and not np.allclose(got.obs[ends[0] + CONFIG.schedule.num_envs], got.next_obs[ends[0]])
 
     assert os.path.basename(run_dir).startswith("line_v0__de_maddpg__")
     assert {"config.json", "metrics.csv", "params.msgpack", "final_eval.json", "tensorboard"} <= set(os.listdir(run_dir))
     with open(os.path.join(run_dir, "config.json")) as f:
         saved = json.load(f)
-    assert saved["env"] == "line_v0" and saved["episode_steps"] == STEPS
+    assert saved["task"]["env"] == "line_v0" and saved["task"]["episode_steps"] == STEPS
     with open(os.path.join(run_dir, "metrics.csv")) as f:
-        assert len(f.readlines()) == 1 + CONFIG.episodes // CONFIG.eval_every
+        assert len(f.readlines()) == 1 + CONFIG.schedule.episodes // CONFIG.evaluation.eval_every
     assert np.all(np.isfinite(progress.history[-1]["critic_loss"]))
     with open(os.path.join(run_dir, "final_eval.json")) as f:
         learned = json.load(f)["local_return"]["mean"]
@@ -158,13 +157,13 @@ def test_trains_stores_what_it_saw_writes_the_run_and_beats_random(tmp_path):
     assert learned > baseline + 4.0, (learned, baseline)
 
 
-SMALL = dataclasses.replace(CONFIG, episodes=6, eval_every=2, final_eval_episodes=1, eval_episodes=1, batch_size=16,
+SMALL = CONFIG.replace(episodes=6, eval_every=2, final_eval_episodes=1, eval_episodes=1, batch_size=16,
                             hidden=(8,), global_updates=2, local_updates=1, learning_starts=32)
 
 
 def test_global_reward_falls_back_to_the_mean_of_the_agents_rewards():
     env_fn, made = maker(report_global=False)
-    result = train(make_trainer(dataclasses.replace(SMALL, episodes=4), env_fn), jax.random.key(3))
+    result = train(make_trainer(SMALL.replace(episodes=4), env_fn), jax.random.key(3))
     got = stored(result.state.buffer, 40)
     want = expected(made, 2, 2)
     np.testing.assert_allclose(got.reward_global, want["local"].mean(-1), rtol=1e-6)
@@ -177,14 +176,14 @@ def _plain(tree):
 
 @pytest.mark.slow  # trains an own-env run twice (test_train covers resuming the JAX loop)
 def test_own_env_run_resumes_exactly_and_trains_from_the_command_line(tmp_path, capsys):
-    config = dataclasses.replace(SMALL, env="test_own_env:line_env", run_root=str(tmp_path))
+    config = SMALL.replace(env="test_own_env:line_env", run_root=str(tmp_path))
     run_dir = train_run(config, max_chunks=1)
     assert "params.msgpack" not in os.listdir(run_dir)
     main(["train", "--resume", run_dir, "--no-progress"])
     assert "final_eval.json" in os.listdir(run_dir)
     trainer = make_trainer(config)
     resumed, _, _ = load_checkpoint(run_dir, trainer)
-    whole = train(trainer, jax.random.key(config.seed))
+    whole = train(trainer, jax.random.key(config.run.seed))
     # Episodes restart at every chunk from seeds of the run key: the resumed run is the uninterrupted one.
     jax.tree.map(np.testing.assert_array_equal, _plain(resumed.state), _plain(whole.state))
 
@@ -217,13 +216,13 @@ def test_bad_environments_are_rejected_clearly():
     with pytest.raises(ValueError, match="action space of left is Discrete; only Box spaces"):
         EnvInterface.of(MixedEnv())
     with pytest.raises(ValueError, match="--uvfa applies to the built-in scenarios only"):
-        make_trainer(dataclasses.replace(CONFIG, uvfa=True), LineEnv)
+        make_trainer(CONFIG.replace(uvfa=True), LineEnv)
 
 
 def test_escort_parallel_env_runs_through_the_host_loop():
     from demaddpg.envs.pettingzoo_env import parallel_env
 
-    config = TrainConfig(algo="maddpg", env="escort", episode_steps=25, seeds=1, episodes=2, num_envs=1,
+    config = train_config(algo="maddpg", env="escort", episode_steps=25, seeds=1, episodes=2, num_envs=1,
                          train_every=25, batch_size=16, hidden=(8,), learning_starts=25, eval_every=2, eval_episodes=1,
                          final_eval_episodes=1, progress=False)
     result = train(make_trainer(config, lambda: parallel_env("shopping_mall")), jax.random.key(0))

@@ -60,7 +60,7 @@ def test_shape_count_equals_a_really_initialised_learner(variant):
     config = variant_config(variant, 3, "shopping_mall", HIDDEN)
     env = make_env(config)
     spec = algo_spec(config, make_plan(config, env.max_steps), env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
-    learner = algorithm(config.algo).init(spec, jax.random.key(0))
+    learner = algorithm(config.algorithm.algo).init(spec, jax.random.key(0))
     fields = ("critics",) if variant == "maddpg" else ("global_critic", "local_critics")
     assert sum(count_params(getattr(learner, f)) for f in fields) == count_critic_params(variant, 3)["total"]
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 import sys
@@ -17,7 +16,7 @@ from demaddpg.stats import mean_and_band
 from demaddpg.tools.report import ReportConfig, write_report
 from demaddpg.tools.report.figures import group_curves
 from demaddpg.tools.report.runs import group_runs, load_run
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import TrainConfig, train_config
 from demaddpg.training.rundir import config_to_json
 
 HEADER = ("seed,episode,env_steps,wall_time,global_return,local_return,residual_threat,train_global_return,"
@@ -38,17 +37,17 @@ def make_run(root, name: str, config: TrainConfig, global_: list[float] | None =
     os.makedirs(path)
     with open(os.path.join(path, "config.json"), "w") as f:
         f.write(config_to_json(config))
-    curve = curve or {100: (global_ or [0.0] * config.seeds, local or [0.0] * config.seeds)}
+    curve = curve or {100: (global_ or [0.0] * config.run.seeds, local or [0.0] * config.run.seeds)}
     lines = [HEADER]
     for episode, (g, l) in curve.items():
         lines += [f"{s},{episode},{episode * 25},1.0,{g[s]},{l[s]},0.1,{g[s] - 1},{l[s] - 1},nan,nan,nan"
-                  for s in range(config.seeds)]
+                  for s in range(config.run.seeds)]
     with open(os.path.join(path, "metrics.csv"), "w") as f:
         f.write("\n".join(lines) + "\n")
     if global_ is not None:
-        final = {"scenario": config.scenario_label, "algo": config.algo_label, "episodes": 16, "seeds": config.seeds,
+        final = {"scenario": config.scenario_label, "algo": config.algo_label, "episodes": 16, "seeds": config.run.seeds,
                  "wall_time": wall_time, "global_return": stats_of(global_), "local_return": stats_of(local),
-                 "residual_threat": stats_of([0.1] * config.seeds)}
+                 "residual_threat": stats_of([0.1] * config.run.seeds)}
         with open(os.path.join(path, "final_eval.json"), "w") as f:
             json.dump(final, f)
     for (scenario, episodes), (g, l) in (per_scenario or {}).items():
@@ -58,9 +57,9 @@ def make_run(root, name: str, config: TrainConfig, global_: list[float] | None =
     return path
 
 
-MALL = TrainConfig(scenario="shopping_mall", algo="de_maddpg", td3=True, per=True, seeds=2)
-MADDPG = dataclasses.replace(MALL, algo="maddpg", td3=False, per=False, seeds=3)
-MULTI = TrainConfig(scenarios="shopping_mall,street", algo="de_maddpg", uvfa=True, td3=True, per=True, seeds=2)
+MALL = train_config(scenario="shopping_mall", algo="de_maddpg", td3=True, per=True, seeds=2)
+MADDPG = MALL.replace(algo="maddpg", td3=False, per=False, seeds=3)
+MULTI = train_config(scenarios="shopping_mall,street", algo="de_maddpg", uvfa=True, td3=True, per=True, seeds=2)
 
 
 def write_fixture(root) -> str:
@@ -68,24 +67,24 @@ def write_fixture(root) -> str:
     options, a multi-scenario run and an unfinished run."""
     make_run(root, "mall/de_a", MALL, [-4.0, -5.0], [-0.3, -0.5], wall_time=600,
              curve={100: ([-6.0, -7.0], [-1.0, -2.0]), 200: ([-4.0, -5.0], [-0.3, -0.5])})
-    make_run(root, "mall/de_b", dataclasses.replace(MALL, seed=1, seeds=1, run_root="elsewhere"), [-4.6], [-0.4],
+    make_run(root, "mall/de_b", MALL.replace(seed=1, seeds=1, run_root="elsewhere"), [-4.6], [-0.4],
              wall_time=540, curve={100: ([-8.0], [-3.0]), 200: ([-4.6], [-0.4])})
     make_run(root, "mall/maddpg", MADDPG, [-7.0, -8.0, -7.5], [-1.4, -1.5, -1.2], wall_time=1200)
-    make_run(root, "mall/ddpg", dataclasses.replace(MADDPG, algo="ddpg"), [-9.0, -9.5, -10.0], [-0.1, -0.2, -0.3])
-    make_run(root, "mall/de_plain", dataclasses.replace(MALL, td3=False, per=False), [-6.0, -6.2], [-0.3, -0.3])
-    make_run(root, "mall/de_interval", dataclasses.replace(MALL, td3=False, per=False, schedule="interval"),
+    make_run(root, "mall/ddpg", MADDPG.replace(algo="ddpg"), [-9.0, -9.5, -10.0], [-0.1, -0.2, -0.3])
+    make_run(root, "mall/de_plain", MALL.replace(td3=False, per=False), [-6.0, -6.2], [-0.3, -0.3])
+    make_run(root, "mall/de_interval", MALL.replace(td3=False, per=False, schedule="interval"),
              [-5.0, -5.4], [-0.2, -0.4])
-    make_run(root, "mall_body/maddpg", dataclasses.replace(MADDPG, occlusion="body", seeds=2), [-3.0, -3.5], [-1.0, -1.1])
-    landmarks = dataclasses.replace(MALL, scenario="random_landmarks")
+    make_run(root, "mall_body/maddpg", MADDPG.replace(occlusion="body", seeds=2), [-3.0, -3.5], [-1.0, -1.1])
+    landmarks = MALL.replace(scenario="random_landmarks")
     make_run(root, "landmarks/de", landmarks, [-4.4, -4.5], [-0.15, -0.16])
-    make_run(root, "landmarks/maddpg", dataclasses.replace(landmarks, algo="maddpg", td3=False, per=False),
+    make_run(root, "landmarks/maddpg", landmarks.replace(algo="maddpg", td3=False, per=False),
              [-4.45, -7.7], [-1.4, -1.5])
     make_run(root, "multi/de", MULTI, [-3.0, -3.1], [-0.2, -0.3], per_scenario={
         ("shopping_mall", 16): ([-3.8, -3.9], [-0.5, -0.6]), ("street", 16): ([-2.5, -2.6], [-0.1, -0.2]),
         ("street", 8): ([-9.0, -9.0], [-9.0, -9.0])})
-    make_run(root, "multi/maupg", dataclasses.replace(MULTI, algo="maddpg", td3=False, per=False), [-5.0, -5.5],
+    make_run(root, "multi/maupg", MULTI.replace(algo="maddpg", td3=False, per=False), [-5.0, -5.5],
              [-1.0, -1.1], per_scenario={("shopping_mall", 16): ([-6.9, -7.0], [-1.0, -1.1])})
-    make_run(root, "unfinished", dataclasses.replace(MADDPG, scenario="street"))
+    make_run(root, "unfinished", MADDPG.replace(scenario="street"))
     return str(root)
 
 
@@ -160,8 +159,8 @@ def write_baselines(path: str, scenario: str, episodes: int, policies: dict) -> 
 def test_the_scripted_baselines_are_compared_per_seed_on_the_same_episodes(tmp_path):
     root = tmp_path / "runs"
     a = make_run(root, "de_a", MALL, [-4.0, -5.0], [-0.3, -0.5])
-    b = make_run(root, "de_b", dataclasses.replace(MALL, seed=1, seeds=1), [-4.6], [-0.4])
-    make_run(root, "de_c", dataclasses.replace(MALL, seed=2, seeds=1), [-9.0], [-9.0])  # never evaluated so
+    b = make_run(root, "de_b", MALL.replace(seed=1, seeds=1), [-4.6], [-0.4])
+    make_run(root, "de_c", MALL.replace(seed=2, seeds=1), [-9.0], [-9.0])  # never evaluated so
     write_baselines(a, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]),
                                                "noop": ([-5.2, -5.2], [-4.0, -4.0]),
                                                "greedy": ([-4.3, -4.3], [-6.0, -6.0])})
@@ -192,11 +191,11 @@ def test_the_scripted_baselines_are_compared_per_seed_on_the_same_episodes(tmp_p
 def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_episodes(tmp_path):
     root = tmp_path / "runs"
     de_a = make_run(root, "de_a", MALL, [-4.0, -5.0], [-0.3, -0.5])
-    de_b = make_run(root, "de_b", dataclasses.replace(MALL, seed=2, seeds=1), [-4.6], [-0.4])
-    maddpg_a = make_run(root, "maddpg_a", dataclasses.replace(MADDPG, seeds=2), [-4.5, -4.8], [-2.0, -1.0])
-    maddpg_b = make_run(root, "maddpg_b", dataclasses.replace(MADDPG, seed=2, seeds=1), [-5.5], [-3.0])
-    maddpg_c = make_run(root, "maddpg_c", dataclasses.replace(MADDPG, seed=1, seeds=1), [-5.1], [-3.0])
-    other_task = make_run(root, "landmarks", dataclasses.replace(MALL, scenario="random_landmarks"), [-2.0, -2.0], [0.0, 0.0])
+    de_b = make_run(root, "de_b", MALL.replace(seed=2, seeds=1), [-4.6], [-0.4])
+    maddpg_a = make_run(root, "maddpg_a", MADDPG.replace(seeds=2), [-4.5, -4.8], [-2.0, -1.0])
+    maddpg_b = make_run(root, "maddpg_b", MADDPG.replace(seed=2, seeds=1), [-5.5], [-3.0])
+    maddpg_c = make_run(root, "maddpg_c", MADDPG.replace(seed=1, seeds=1), [-5.1], [-3.0])
+    other_task = make_run(root, "landmarks", MALL.replace(scenario="random_landmarks"), [-2.0, -2.0], [0.0, 0.0])
     write_baselines(de_a, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
     write_baselines(de_b, "shopping_mall", 1000, {"learned": ([-4.6], [-0.4]), "noop": ([-5.0], [-4.0])})
     write_baselines(maddpg_a, "shopping_mall", 1000, {"learned": ([-4.5, -4.8], [-2.0, -1.0]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
@@ -406,7 +405,7 @@ def test_a_run_of_an_unknown_config_is_skipped_with_a_note(runs, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # What the library really writes
 
-TINY = TrainConfig(
+TINY = train_config(
     algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
     hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
     progress=False,
@@ -418,7 +417,7 @@ TINY = TrainConfig(
 def test_report_reads_a_real_run_directory(tmp_path, capsys):
     from demaddpg.training.loop import train_run
 
-    path = train_run(dataclasses.replace(TINY, run_root=str(tmp_path / "runs")))
+    path = train_run(TINY.replace(run_root=str(tmp_path / "runs")))
     main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--format", "md,tex",
           "--bootstrap-reps", "200"])
     assert "report.md" in capsys.readouterr().out
@@ -445,7 +444,7 @@ def test_evaluate_multi_fills_the_multi_scenario_tables_from_a_real_run(tmp_path
     from demaddpg.training.evaluation import evaluate_run
     from demaddpg.training.loop import train_run
 
-    config = dataclasses.replace(TINY, scenarios="shopping_mall,street", uvfa=True, run_root=str(tmp_path / "runs"))
+    config = TINY.replace(scenarios="shopping_mall,street", uvfa=True, run_root=str(tmp_path / "runs"))
     path = train_run(config)
     before = report_of(str(tmp_path / "runs"), tmp_path)
     assert not next(t for t in before["tables"] if t["key"] == "III")["cells"]

@@ -5,7 +5,6 @@ the α question (figure, section, report.json) and marl_eval.json."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 
@@ -65,7 +64,7 @@ def test_the_band_stays_below_zero_where_every_return_is(tmp_path):
     values[:, :3] = [[-0.01], [-8.0], [-0.02], [-9.0], [-0.01]]  # a t band reaches far above 0 here
     _, half = mean_and_band(values)
     assert np.max(values.mean(axis=0) + half) > 1.0
-    (group,) = groups_of(make_run(tmp_path, "run", dataclasses.replace(MALL, seeds=5), [-1.0] * 5, [-1.0] * 5,
+    (group,) = groups_of(make_run(tmp_path, "run", MALL.replace(seeds=5), [-1.0] * 5, [-1.0] * 5,
                                   curve=curve_of(values, values)))
     fig = curves_figure([group], group.task, "eval")
     for ax in fig.axes:
@@ -85,7 +84,7 @@ def test_the_band_stays_below_zero_where_every_return_is(tmp_path):
 def test_groups_of_two_seeds_show_each_seed_instead_of_a_band(tmp_path):
     g = np.array([np.linspace(-6.0, -4.0, len(EPISODES)), np.linspace(-7.0, -3.0, len(EPISODES))])
     (group,) = groups_of(make_run(tmp_path, "run", MALL, [-4.0, -3.0], [-1.0, -1.0], curve=curve_of(g, g / 10)))
-    assert group.config.seeds == 2 <= PER_SEED_MAX
+    assert group.config.run.seeds == 2 <= PER_SEED_MAX
     fig = curves_figure([group], group.task, "eval")
     for ax, scale in zip(fig.axes, (1.0, 0.1)):
         assert not ax.collections  # no band
@@ -102,7 +101,7 @@ def test_groups_of_two_seeds_show_each_seed_instead_of_a_band(tmp_path):
 def test_noop_and_greedy_are_reference_lines_where_a_baselines_file_exists(tmp_path):
     values = -np.ones((2, len(EPISODES)))
     a = make_run(tmp_path, "a", MALL, [-4.0, -5.0], [-0.3, -0.5], curve=curve_of(values, values))
-    b = make_run(tmp_path, "b", dataclasses.replace(MADDPG, seeds=2), [-4.5, -4.8], [-2.0, -1.0],
+    b = make_run(tmp_path, "b", MADDPG.replace(seeds=2), [-4.5, -4.8], [-2.0, -1.0],
                  curve=curve_of(values, values))
     # the same two seeds' episodes in both files: each counts once in the reference line
     for path in (a, b):
@@ -128,11 +127,11 @@ def test_noop_and_greedy_are_reference_lines_where_a_baselines_file_exists(tmp_p
 
 
 ALPHA_RUNS = {  # name: (config, [S] global, [S] local): MADDPG at the default α 0.8 and two others, DE-MADDPG
-    "maddpg": (dataclasses.replace(MADDPG, seeds=2), [-7.0, -8.0], [-1.4, -1.6]),
-    "maddpg_a025": (dataclasses.replace(MADDPG, seeds=2, alpha=0.25), [-9.0, -9.5], [-0.5, -0.7]),
-    "maddpg_a05": (dataclasses.replace(MADDPG, seeds=3, alpha=0.5), [-8.0, -8.5, -8.2], [-0.9, -1.0, -1.1]),
+    "maddpg": (MADDPG.replace(seeds=2), [-7.0, -8.0], [-1.4, -1.6]),
+    "maddpg_a025": (MADDPG.replace(seeds=2, alpha=0.25), [-9.0, -9.5], [-0.5, -0.7]),
+    "maddpg_a05": (MADDPG.replace(seeds=3, alpha=0.5), [-8.0, -8.5, -8.2], [-0.9, -1.0, -1.1]),
     "de": (MALL, [-4.0, -5.0], [-0.3, -0.5]),
-    "ddpg": (dataclasses.replace(MADDPG, algo="ddpg", alpha=0.5), [-10.0, -10.0, -10.0], [-0.1, -0.1, -0.1]),
+    "ddpg": (MADDPG.replace(algo="ddpg", alpha=0.5), [-10.0, -10.0, -10.0], [-0.1, -0.1, -0.1]),
 }
 
 
@@ -140,7 +139,7 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     root = tmp_path / "runs"
     for name, (config, g, l) in ALPHA_RUNS.items():
         make_run(root, name, config, g, l)
-    make_run(root, "landmarks_maddpg", dataclasses.replace(MADDPG, scenario="random_landmarks"), [-1.0] * 3, [-1.0] * 3)
+    make_run(root, "landmarks_maddpg", MADDPG.replace(scenario="random_landmarks"), [-1.0] * 3, [-1.0] * 3)
     result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
     (row,) = result["alpha"]  # random_landmarks has MADDPG at one α only: no row
     assert row["task"] == "shopping_mall" and row["default_alpha"] == 0.8

@@ -81,25 +81,25 @@ def test_paper_presets_are_the_papers_grids(tmp_path):
     for unit in single:
         if unit.id.endswith("/seed0"):
             config = resolve(unit.config)
-            assert config.episodes == (10_000 if unit.scenario == "pie_in_the_face" else 20_000)
-            assert (config.final_eval_episodes, config.batch_size, config.hidden) == (1000, 2048, (64, 64))
+            assert config.schedule.episodes == (10_000 if unit.scenario == "pie_in_the_face" else 20_000)
+            assert (config.evaluation.final_eval_episodes, config.replay.batch_size, config.algorithm.hidden) == (1000, 2048, (64, 64))
             assert config.scenario_list == (unit.scenario,) and config.algo_label == unit.variant
-    assert sorted((u.config.seed, u.config.seeds) for u in single if u.variant == "maddpg"
+    assert sorted((u.config.run.seed, u.config.run.seeds) for u in single if u.variant == "maddpg"
                   and u.scenario == "street") == [(k, 1) for k in range(8)]
-    assert all(u.run_dir == os.path.join(str(tmp_path), "cells", u.scenario, u.variant, f"seed{u.config.seed}")
+    assert all(u.run_dir == os.path.join(str(tmp_path), "cells", u.scenario, u.variant, f"seed{u.config.run.seed}")
                for u in single)
 
     multi = plan_units(PRESETS["paper-multi"], str(tmp_path), Layout(vmap_seeds=True))
     assert len(multi) == 6 and {u.variant for u in multi} == TABLE_III_COLUMNS
     for unit in multi:
         config = resolve(unit.config)
-        assert config.scenario_list == SCENARIOS and config.uvfa and config.episodes == 20_000
-        assert (config.seed, config.seeds) == (0, 8) and unit.id == f"{'+'.join(SCENARIOS)}/{unit.variant}/vmap8"
+        assert config.scenario_list == SCENARIOS and config.algorithm.uvfa and config.schedule.episodes == 20_000
+        assert (config.run.seed, config.run.seeds) == (0, 8) and unit.id == f"{'+'.join(SCENARIOS)}/{unit.variant}/vmap8"
         assert unit.eval_scenarios == SCENARIOS and unit.eval_episodes == 1000
     # --episodes, --seeds, --scenarios and --variants narrow the grid.
     narrow = plan_units(PRESETS["paper-single"], str(tmp_path), WORKERS, seeds=3, episodes=500,
                         scenarios=("street",), variants=("ddpg",))
-    assert [(u.id, u.config.episodes) for u in narrow] == [(f"street/ddpg/seed{k}", 500) for k in range(3)]
+    assert [(u.id, u.config.schedule.episodes) for u in narrow] == [(f"street/ddpg/seed{k}", 500) for k in range(3)]
 
 
 def test_list_and_bad_input(tmp_path, capsys):
@@ -134,8 +134,8 @@ def test_local_sweep_trains_every_unit_in_its_own_run_directory(local_sweep, cap
         path = run_dir(out, unit_id)
         config = read_config(path)
         assert result.state == "done" and (result.start_episode, result.end_episode) == (0, 8)
-        assert is_finished(path) and (config.seed, config.seeds) == (int(unit_id[-1]), 1)
-        assert config.algo_label == unit_id.split("/")[1] and config.episodes == 8
+        assert is_finished(path) and (config.run.seed, config.run.seeds) == (int(unit_id[-1]), 1)
+        assert config.algo_label == unit_id.split("/")[1] and config.schedule.episodes == 8
         assert result.pid != os.getpid() and result.xla_flags.endswith(SINGLE_THREAD_XLA_FLAGS)
     # Each seed is its own experiment.
     seed0, seed1 = (run_dir(out, f"shopping_mall/maddpg/seed{k}") for k in (0, 1))
@@ -216,7 +216,7 @@ def test_a_failing_unit_is_recorded_and_the_others_go_on(tmp_path, monkeypatch, 
     # The good cell trained on the mix with both seeds vmapped, then was evaluated on each scenario.
     good_dir = run_dir(out, "shopping_mall+street/maddpg+uvfa/vmap2")
     config = read_config(good_dir)
-    assert config.scenario_list == ("shopping_mall", "street") and config.seeds == 2
+    assert config.scenario_list == ("shopping_mall", "street") and config.run.seeds == 2
     per_scenario = {}
     for scenario in ("shopping_mall", "street"):
         with open(os.path.join(good_dir, f"eval__{scenario}__4.json")) as f:
@@ -308,4 +308,4 @@ def test_presets_are_frozen_typed_objects():
     with pytest.raises(dataclasses.FrozenInstanceError):
         preset.seeds = 3
     assert algorithm("de_maddpg", td3=True, per=True, uvfa=True).name == "de_maddpg+uvfa+td3+per"
-    assert preset.cell_config("street", preset.variants[1]).scenario == "street"
+    assert preset.cell_config("street", preset.variants[1]).task.scenario == "street"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 
@@ -12,13 +11,13 @@ import numpy as np
 import pytest
 
 from demaddpg.tools.cli import main
-from demaddpg.training import TrainConfig, make_trainer, resolve, resume_run, train, train_run
+from demaddpg.training import TrainConfig, train_config, make_trainer, resolve, resume_run, train, train_run
 from demaddpg.training.evaluation import evaluate_run
 from demaddpg.training.loop import load_checkpoint, load_run_learner
 from demaddpg.training.rundir import config_from_json, is_finished, metric_rows, summary_stats
 from demaddpg.training.schedule import make_plan
 
-TINY = TrainConfig(
+TINY = train_config(
     algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=2, episodes=8, num_envs=2, batch_size=32,
     hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4, learning_starts=50, buffer_size=150,
     progress=False,
@@ -41,7 +40,7 @@ pytestmark = pytest.mark.usefixtures("fast_compile")
 ])
 def test_unknown_names_are_rejected_with_the_valid_ones(override, names):
     with pytest.raises(ValueError, match=names):
-        make_trainer(dataclasses.replace(TINY, **override))
+        make_trainer(TINY.replace(**override))
 
 
 def test_cli_rejects_unknown_scenario_before_compiling(capsys):
@@ -54,20 +53,20 @@ def test_the_protect_preset_is_de_maddpg_with_n_step_and_clipped_local_targets()
     from demaddpg.tools.cli import _preset_from_args
 
     preset = _preset_from_args(["--preset", "protect"])
-    assert (preset.algo_label, preset.global_n_step, preset.clip_local_targets) == ("de_maddpg+td3+per", 5, True)
-    assert dataclasses.replace(preset, preset="default", algo="de_maddpg", td3=True, per=True, global_n_step=1,
-                               clip_local_targets=False) == TrainConfig(algo="de_maddpg", td3=True, per=True)
+    assert (preset.algo_label, preset.de_maddpg.global_n_step, preset.de_maddpg.clip_local_targets) == ("de_maddpg+td3+per", 5, True)
+    assert preset.replace(preset="default", algo="de_maddpg", td3=True, per=True, global_n_step=1,
+                               clip_local_targets=False) == train_config(algo="de_maddpg", td3=True, per=True)
     with pytest.raises(SystemExit, match="clip-local-targets"):  # its options belong to de_maddpg's critics
         main(["train", "--preset", "protect", "--algo", "maddpg"])
 
 
 def test_any_budget_is_cut_into_whole_training_phases():
     # E = 8, 25-step phases: a phase every 8 episodes. 1000 episodes = 125 phases; chunks of 400 episodes.
-    plan = make_plan(resolve(TrainConfig(episodes=1000)), 25)
+    plan = make_plan(resolve(train_config(episodes=1000)), 25)
     assert (plan.total_segments, plan.chunk_segments, plan.num_chunks) == (125, 50, 3)
     assert [plan.chunk_length(c) for c in range(3)] == [50, 50, 25] and plan.notes == ()
     # 1001 episodes round to 1000 (whole phases), --eval-every 100 to 96 episodes (12 phases); said, not raised.
-    plan = make_plan(resolve(TrainConfig(episodes=1001, eval_every=100)), 25)
+    plan = make_plan(resolve(train_config(episodes=1001, eval_every=100)), 25)
     assert plan.total_segments == 125 and plan.chunk_segments == 12 and plan.num_chunks == 11
     assert plan.chunk_length(10) == 5
     assert "1000 episodes) instead of 25025 (1001 episodes)" in plan.notes[0]
@@ -75,34 +74,34 @@ def test_any_budget_is_cut_into_whole_training_phases():
 
 
 def test_schedules_give_the_documented_update_counts():
-    per_episode = make_plan(resolve(TrainConfig(num_envs=8)), 25)
+    per_episode = make_plan(resolve(train_config(num_envs=8)), 25)
     assert (per_episode.segment_steps, per_episode.critic_steps, per_episode.actor_steps) == (25, 32, 16)
-    interval = make_plan(resolve(TrainConfig(num_envs=8, schedule="interval")), 25)
+    interval = make_plan(resolve(train_config(num_envs=8, schedule="interval")), 25)
     assert (interval.segment_steps, interval.critic_steps, interval.actor_steps) == (4, 8, 16)
     # Per 25-step episode and env: 25/4 = 6.25 global and 25/2 = 12.5 local + actor updates.
     per_episode_env = lambda p, n: n * 25 / (p.segment_steps * 8)
     assert per_episode_env(interval, interval.critic_steps) == 6.25
     assert per_episode_env(interval, interval.actor_steps) == 12.5
-    matd3 = make_plan(resolve(TrainConfig(algo="matd3", num_envs=8, schedule="interval")), 25)
+    matd3 = make_plan(resolve(train_config(algo="matd3", num_envs=8, schedule="interval")), 25)
     assert (matd3.segment_steps, matd3.critic_steps, matd3.actor_steps) == (2, 16, 8)
-    ddpg = make_plan(resolve(TrainConfig(algo="ddpg", num_envs=8)), 25)
+    ddpg = make_plan(resolve(train_config(algo="ddpg", num_envs=8)), 25)
     assert (ddpg.critic_steps, ddpg.actor_steps) == (16, 16)
 
 
 def test_a_run_that_would_never_train_is_refused_and_a_short_default_warm_up_shortened():
     with pytest.raises(ValueError, match=r"never train: learning_starts \(25000\) >= all the transitions it collects "
                                          r"\(25000 = 1000 episodes x 25 steps\)"):
-        make_trainer(TrainConfig(episodes=1000, learning_starts=25000))
+        make_trainer(train_config(episodes=1000, learning_starts=25000))
     with pytest.raises(SystemExit, match="would never train"):
         main(["train", "--episodes", "1000", "--learning-starts", "30000"])
     with pytest.warns(UserWarning, match="shortened to 2500"):
-        assert resolve(TrainConfig(episodes=1000)).learning_starts == 2500
+        assert resolve(train_config(episodes=1000)).replay.learning_starts == 2500
 
 
 def test_resolve_fills_scenario_defaults():
-    config = resolve(TrainConfig(scenario="pie_in_the_face"))
-    assert config.episodes == 10_000 and config.learning_starts == 2048 * 25
-    assert resolve(TrainConfig()).episodes == 20_000
+    config = resolve(train_config(scenario="pie_in_the_face"))
+    assert config.schedule.episodes == 10_000 and config.replay.learning_starts == 2048 * 25
+    assert resolve(TrainConfig()).schedule.episodes == 20_000
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +136,7 @@ def test_same_seed_same_metrics_and_seeds_differ(tiny_trainer):
 
 
 def test_run_directory_and_evaluate(tmp_path, capsys):
-    config = dataclasses.replace(TINY, run_root=str(tmp_path))
+    config = TINY.replace(run_root=str(tmp_path))
     run_dir = train_run(config)
     assert os.path.basename(run_dir).startswith("shopping_mall__de_maddpg+td3+per__")
     files = set(os.listdir(run_dir))
@@ -260,7 +259,7 @@ def _config_only(tmp_path, run_dir):
     return bare
 
 
-RESUME = dataclasses.replace(TINY, episodes=12)
+RESUME = TINY.replace(episodes=12)
 """Three chunks; the replay (150 < 300 transitions) wraps around, so its ring and sum-tree are exercised."""
 
 
@@ -276,7 +275,7 @@ def _csv_rows(run_dir):
 
 
 def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
-    config = dataclasses.replace(RESUME, run_root=str(tmp_path))
+    config = RESUME.replace(run_root=str(tmp_path))
     run_dir = train_run(config, max_chunks=1)
     assert not is_finished(run_dir) and "params.msgpack" not in os.listdir(run_dir)
     assert [int(r["episode"]) for r in _csv_rows(run_dir)] == [4, 4]
@@ -298,7 +297,7 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     assert "already finished" in capsys.readouterr().out
 
     trainer = make_trainer(config)
-    whole = train(trainer, jax.random.key(config.seed))
+    whole = train(trainer, jax.random.key(config.run.seed))
     saved, rows, _ = load_checkpoint(run_dir, trainer)
     assert saved.chunks_done == 3 and int(saved.state.segment) == int(whole.state.segment) == 300 // 50
     # Every array of the final training state (learner, optimisers, targets, replay incl. sum-tree,
@@ -307,7 +306,7 @@ def test_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, capsys):
     _, learner = load_run_learner(run_dir)
     jax.tree.map(np.testing.assert_array_equal, _plain(learner), _plain(whole.state.learner))
     assert int(np.asarray(saved.state.buffer.size)[0]) == 150
-    expected = [row for h in whole.history for row in metric_rows(h, config.seeds, 0.0)]
+    expected = [row for h in whole.history for row in metric_rows(h, config.run.seeds, 0.0)]
     for row in expected:
         row.pop("wall_time")
     got = _csv_rows(run_dir)
@@ -331,7 +330,7 @@ def test_ou_exploration_noise_follows_its_recursion_and_gaussian_is_fresh_each_s
     from demaddpg.algos.common import policy_actions
     from demaddpg.training.collectors import explore
 
-    config = resolve(dataclasses.replace(TINY, exploration="ou", exploration_noise=0.2, ou_theta=0.15))
+    config = resolve(TINY.replace(exploration="ou", exploration_noise=0.2, ou_theta=0.15))
     trainer = make_trainer(config)
     actors = jax.jit(trainer.init)(jax.random.key(0)).learner.actors
     actors = jax.tree.map(lambda x: x[0], actors)
@@ -344,7 +343,7 @@ def test_ou_exploration_noise_follows_its_recursion_and_gaussian_is_fresh_each_s
         actions, key, noise = explore(trainer.spec, config, actors, obs, key, False, noise)
         np.testing.assert_allclose(noise, expected, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(actions, np.clip(policy + expected, -1, 1), rtol=1e-5, atol=1e-6)
-    gaussian = dataclasses.replace(config, exploration="gaussian")
+    gaussian = config.replace(exploration="gaussian")
     _, _, fresh = explore(trainer.spec, gaussian, actors, obs, key, False, noise)
     np.testing.assert_allclose(fresh, 0.2 * np.asarray(jax.random.normal(jax.random.split(key, 3)[2], (2, 4, 2))),
                                rtol=1e-5, atol=1e-6)

@@ -4,7 +4,6 @@ several standard errors of the paired difference."""
 
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 from demaddpg.envs.heuristics import policy_fn
 from demaddpg.envs.rollout import episode_stats
-from demaddpg.training import TrainConfig, make_env, make_trainer, train
+from demaddpg.training import train_config, make_env, make_trainer, train
 from demaddpg.training.collectors import learned_policy
 from demaddpg.training.config import PRESETS
 
@@ -21,7 +20,7 @@ pytestmark = pytest.mark.slow
 BUDGET = dict(num_envs=8, batch_size=256, learning_starts=1000, eval_episodes=64, final_eval_episodes=256,
               progress=False)
 """A budget sized to the small checks below (every test here starts from it)."""
-BASE = TrainConfig(algo="de_maddpg", td3=True, seeds=1, **BUDGET)
+BASE = train_config(algo="de_maddpg", td3=True, seeds=1, **BUDGET)
 
 EASY_SCENE = {
     # One bystander standing still 0.3 from a VIP held still, at 65°, 25° from guard 0's start
@@ -53,7 +52,7 @@ def rollout_returns(env, policy, key, episodes: int = 256):
 
 
 def test_local_return_beats_random_on_shopping_mall():
-    config = dataclasses.replace(BASE, scenario="shopping_mall", episodes=480, eval_every=160)
+    config = BASE.replace(scenario="shopping_mall", episodes=480, eval_every=160)
     result = train(make_trainer(config), jax.random.key(0))
     env = make_env(config)
     random = lambda k, obs: jax.random.uniform(k, (env.num_agents, 2), minval=-1.0, maxval=1.0)
@@ -66,7 +65,7 @@ def test_local_return_beats_random_on_shopping_mall():
 def test_protect_preset_beats_noop_on_easy_scene_by_several_standard_errors():
     # The preset as users get it (TD3+PER, 5-step global targets, clipped local targets), only the
     # budget shrunk to the scene; judged on 256 evaluation episodes that noop plays on the same keys.
-    config = dataclasses.replace(PRESETS["protect"], **BUDGET, seeds=3, scenario="shopping_mall", episodes=1600,
+    config = PRESETS["protect"].replace(**BUDGET, seeds=3, scenario="shopping_mall", episodes=1600,
                                  eval_every=320, env_overrides=EASY_SCENE)
     trainer = make_trainer(config)
     result = train(trainer, jax.random.key(0))

@@ -19,21 +19,23 @@ import pytest
 
 from demaddpg.algos import algorithm
 from demaddpg.algos.common import AlgoSpec
+from demaddpg.algos.options import AlgorithmOptions
 from demaddpg.algos.replay import Transition, prioritised_replay, uniform_replay
 
 GOLDEN = os.path.join(os.path.dirname(__file__), "data", "update_golden.npz")
 N, O, A, G, CAPACITY, BATCH = 3, 5, 2, 4, 256, 64
 VARIANTS = {
-    "de_maddpg+td3+per": dict(algo="de_maddpg", twin=True, per=True, critic_steps=4, actor_steps=2),
-    "de_maddpg+uvfa": dict(algo="de_maddpg", twin=False, per=False, uvfa=True, critic_steps=4, actor_steps=2),
-    "maddpg+per": dict(algo="maddpg", twin=False, per=True, critic_steps=2, actor_steps=2),
-    "matd3": dict(algo="matd3", twin=True, per=False, critic_steps=4, actor_steps=2),
+    "de_maddpg+td3+per": dict(algo="de_maddpg", td3=True, per=True, critic_steps=4, actor_steps=2),
+    "de_maddpg+uvfa": dict(algo="de_maddpg", td3=False, per=False, uvfa=True, critic_steps=4, actor_steps=2),
+    "maddpg+per": dict(algo="maddpg", td3=False, per=True, critic_steps=2, actor_steps=2),
+    "matd3": dict(algo="matd3", td3=True, per=False, critic_steps=4, actor_steps=2),
 }
 
 
 def _spec(fields: dict) -> AlgoSpec:
-    fields = {"uvfa": False, **fields}
-    return AlgoSpec(num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, hidden=(16, 16), batch_size=BATCH, **fields)
+    spec = AlgoSpec(AlgorithmOptions(hidden=(16, 16)), num_agents=N, obs_dim=O, action_dim=A, goal_dim=G, critic_steps=1,
+                    actor_steps=1, batch_size=BATCH)
+    return spec.replace(**fields)
 
 
 def _buffer(replay):
@@ -51,8 +53,8 @@ def _buffer(replay):
 def run_variant(name: str) -> dict[str, np.ndarray]:
     """Losses of two phases and every parameter leaf after them, as flat named arrays."""
     spec = _spec(VARIANTS[name])
-    algo = algorithm(spec.algo)
-    replay = prioritised_replay(CAPACITY, BATCH) if spec.per else uniform_replay(CAPACITY, BATCH)
+    algo = algorithm(spec.algorithm.algo)
+    replay = prioritised_replay(CAPACITY, BATCH) if spec.algorithm.per else uniform_replay(CAPACITY, BATCH)
     learner, buffer = algo.init(spec, jax.random.key(1)), _buffer(replay)
     phase = jax.jit(lambda l, b, k: algo.train_phase(spec, replay, l, b, k, jnp.float32(0.5)))
     out = {}

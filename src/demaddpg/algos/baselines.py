@@ -17,7 +17,7 @@ import optax
 from flax import struct
 
 from demaddpg.algos.common import (
-    AlgoSpec, apply_per_agent, central_inputs, init_actors, joint_with_own_policy, local_inputs, optimiser,
+    AlgoSpec, apply_per_agent, central_inputs, init_actors, joint_with_own_policy, local_inputs,
     policy_actions, polyak, stacked_opt_init, stacked_step, target_actions, td_target,
 )
 from demaddpg.algos.networks import Params, init_stacked, target_critic_init
@@ -49,9 +49,9 @@ def init(spec: AlgoSpec, key: jax.Array) -> Learner:
     critics = init_stacked(spec.critic_model, k_critic, (spec.num_agents, spec.num_twins), critic_input_dim(spec))
     return Learner(
         actors=actors, target_actors=actors,
-        actor_opt=stacked_opt_init(optimiser(spec.actor_lr, spec.grad_clip), actors, 1),
+        actor_opt=stacked_opt_init(spec.actor_optimiser, actors, 1),
         critics=critics, target_critics=target_critic_init(k_target, critics),
-        critic_opt=stacked_opt_init(optimiser(spec.critic_lr, spec.grad_clip), critics, 2),
+        critic_opt=stacked_opt_init(spec.critic_optimiser, critics, 2),
     )
 
 
@@ -83,7 +83,7 @@ def critic_loss(spec: AlgoSpec, critics: Params, learner: Learner, batch: Transi
     """
     next_a = target_actions(spec, learner.target_actors, batch.next_obs, key)
     next_q = apply_per_agent(spec, learner.target_critics, critic_inputs(spec, batch.next_obs, next_a, batch.goal))
-    y = td_target(batch.reward_total.T, batch.terminated[None], next_q.min(axis=1), spec.gamma)  # [N, B]
+    y = td_target(batch.reward_total.T, batch.terminated[None], next_q.min(axis=1), spec.algorithm.gamma)  # [N, B]
     q = apply_per_agent(spec, critics, critic_inputs(spec, batch.obs, batch.actions, batch.goal))  # [N, K, B]
     delta = q - jax.lax.stop_gradient(y)[:, None, :]
     loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))
@@ -110,17 +110,18 @@ def critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weights: ja
     """One step of the critics and their Polyak targets -> (learner, |δ| [B], loss)."""
     (loss, td_abs), grads = jax.value_and_grad(critic_loss, argnums=1, has_aux=True)(
         spec, learner.critics, learner, batch, weights, key)
-    critics, opt = stacked_step(optimiser(spec.critic_lr, spec.grad_clip), grads, learner.critic_opt, learner.critics, 2)
+    critics, opt = stacked_step(spec.critic_optimiser, grads, learner.critic_opt, learner.critics, 2)
     learner = learner.replace(critics=critics, critic_opt=opt,
-                              target_critics=polyak(learner.target_critics, critics, spec.tau))
+                              target_critics=polyak(learner.target_critics, critics, spec.algorithm.tau))
     return learner, td_abs, loss
 
 
 def actor_step(spec: AlgoSpec, learner: Learner, batch: Transition):
     """One step of every actor and their Polyak targets -> (learner, loss)."""
     loss, grads = jax.value_and_grad(actor_loss, argnums=1)(spec, learner.actors, learner, batch)
-    actors, opt = stacked_step(optimiser(spec.actor_lr, spec.grad_clip), grads, learner.actor_opt, learner.actors, 1)
-    return learner.replace(actors=actors, actor_opt=opt, target_actors=polyak(learner.target_actors, actors, spec.tau)), loss
+    actors, opt = stacked_step(spec.actor_optimiser, grads, learner.actor_opt, learner.actors, 1)
+    target_actors = polyak(learner.target_actors, actors, spec.algorithm.tau)
+    return learner.replace(actors=actors, actor_opt=opt, target_actors=target_actors), loss
 
 
 def train_phase(spec: AlgoSpec, replay: Replay, learner: Learner, buffer: ReplayState, key: jax.Array,

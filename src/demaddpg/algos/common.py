@@ -10,6 +10,7 @@ K critics of a twin (1 or 2), D critic input.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from demaddpg.algos.options import AlgorithmOptions, DEMADDPGOptions
 from demaddpg.algos.networks import (
     MLP, EntityCritic, FeatureMLP, LineOfSightCritic, Params, actor_apply, critic_apply, init_stacked,
 )
@@ -30,54 +32,61 @@ ACTOR_FEATURES = ("none", "los")
 
 @dataclass(frozen=True)
 class AlgoSpec:
-    """Static description of one variant (hashable: jitted functions close over it)."""
+    """Static description of one variant (hashable: jitted functions close over it): the algorithm's own
+    options as the config holds them, and what the environment and the schedule fix."""
 
-    algo: str
-    """ddpg, maddpg, matd3 or de_maddpg."""
+    algorithm: AlgorithmOptions
+    """The algorithm, its flags, networks, optimisers and TD3's tricks."""
     num_agents: int
     obs_dim: int
     action_dim: int
     goal_dim: int
-    hidden: tuple[int, ...]
-    twin: bool
-    """Twin critics with the minimum target and target-policy smoothing (TD3): de_maddpg's global
-    critic, or the baselines' per-agent critics."""
-    per: bool
-    """Prioritised replay for the global critic (de_maddpg) or the agent critics (baselines)."""
-    uvfa: bool
-    """Critics also read the goal one-hot."""
     critic_steps: int
     """Critic steps per training phase (de_maddpg: global critic), all parallel envs included."""
     actor_steps: int
     """Actor steps per training phase (de_maddpg: local critics + actors), all parallel envs included."""
     batch_size: int = 2048
-    gamma: float = 0.95
-    tau: float = 0.01
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    grad_clip: float = 0.5
-    target_noise: float = 0.2
-    target_noise_clip: float = 0.5
-    global_weight: float = 1.0
-    """de_maddpg: weight w of the global critic in the actor objective Q_l,i + w Q_g,1 (paper: 1)."""
-    critic_balance: str = "none"
-    """de_maddpg: how the actor objective puts the two critics on one scale: none (the paper), value-scale, grad-norm."""
+    de_maddpg: DEMADDPGOptions = DEMADDPGOptions()
+    """de_maddpg's two critics (ignored by the baselines)."""
     local_target_range: tuple[float, float] | None = None
     """de_maddpg: (low, high) that the local critics' TD targets are clipped to; None: not clipped (the paper)."""
-    global_critic: str = "mlp"
-    """de_maddpg: network of the global critic, mlp (the paper), entity (`EntityCritic`) or los (`LineOfSightCritic`)."""
     num_visible: int = 0
     """Bystanders in each observation (the built-in layout: `layout.num_visible`; 0 without a layout)."""
-    actor_features: str = "none"
-    """What the actors read besides their observation: none (the paper) or los (`FeatureMLP` with `layout`)."""
     layout: Any = None
     """The environment's reader of the observation (`envs.ObservationLayout`, hashable, equal by value),
     handed in by whoever builds the spec; needed by the entity and los critics and the los actor features."""
 
+    def replace(self, **changes) -> AlgoSpec:
+        """A copy with fields changed, the options of `algorithm` and `de_maddpg` by their own names
+        (`spec.replace(gamma=0.9, global_weight=3.0, critic_steps=2)`; ValueError naming an unknown one)."""
+        groups = {"algorithm": {}, "de_maddpg": {}}
+        own = {}
+        for name, value in changes.items():
+            group = next((g for g in groups if name in _FIELDS[g]), None)
+            if group is None and name not in _FIELDS["spec"]:
+                raise ValueError(f"AlgoSpec has no option {name!r}")
+            (groups[group] if group else own)[name] = value
+        own.update({g: dataclasses.replace(getattr(self, g), **fields) for g, fields in groups.items() if fields})
+        return dataclasses.replace(self, **own)
+
+    @property
+    def actor_optimiser(self) -> optax.GradientTransformation:
+        return optimiser(self.algorithm.actor_lr, self.algorithm.grad_clip)
+
+    @property
+    def critic_optimiser(self) -> optax.GradientTransformation:
+        return optimiser(self.algorithm.critic_lr, self.algorithm.grad_clip)
+
+    @property
+    def twin(self) -> bool:
+        """Twin critics with the minimum target and target-policy smoothing (TD3): de_maddpg's global
+        critic, or the baselines' per-agent critics."""
+        return self.algorithm.twin
+
     @property
     def centralised(self) -> bool:
         """Baselines whose critics read the joint observation and action (MADDPG, MATD3)."""
-        return self.algo in ("maddpg", "matd3")
+        return self.algorithm.algo in ("maddpg", "matd3")
 
     @property
     def num_twins(self) -> int:
@@ -96,35 +105,44 @@ class AlgoSpec:
 
     @property
     def actor_model(self) -> MLP | FeatureMLP:
-        if self.actor_features == "los":
-            return FeatureMLP(hidden=self.hidden, out=self.action_dim, layout=self._layout("actor_features='los'"))
-        if self.actor_features != "none":
-            raise ValueError(f"unknown actor_features {self.actor_features!r}; valid: {', '.join(ACTOR_FEATURES)}")
-        return MLP(hidden=self.hidden, out=self.action_dim)
+        if self.algorithm.actor_features == "los":
+            return FeatureMLP(hidden=self.algorithm.hidden, out=self.action_dim,
+                              layout=self._layout("actor_features='los'"))
+        if self.algorithm.actor_features != "none":
+            raise ValueError(f"unknown actor_features {self.algorithm.actor_features!r}; "
+                             f"valid: {', '.join(ACTOR_FEATURES)}")
+        return MLP(hidden=self.algorithm.hidden, out=self.action_dim)
 
     @property
     def critic_model(self) -> MLP:
-        return MLP(hidden=self.hidden, out=1)
+        return MLP(hidden=self.algorithm.hidden, out=1)
 
     @property
     def global_critic_model(self) -> MLP | EntityCritic | LineOfSightCritic:
         """de_maddpg's global critic network (the baselines' centralised critics are `critic_model`)."""
-        shape = dict(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim, hidden=self.hidden)
-        if self.global_critic == "entity":
+        shape = dict(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim,
+                     hidden=self.algorithm.hidden)
+        if self.de_maddpg.global_critic == "entity":
             return EntityCritic(**shape, layout=self._layout("global_critic='entity'"))
-        if self.global_critic == "los":
+        if self.de_maddpg.global_critic == "los":
             return LineOfSightCritic(**shape, layout=self._layout("global_critic='los'"))
-        if self.global_critic != "mlp":
-            raise ValueError(f"unknown global_critic {self.global_critic!r}; valid: {', '.join(GLOBAL_CRITIC_NETWORKS)}")
+        if self.de_maddpg.global_critic != "mlp":
+            raise ValueError(f"unknown global_critic {self.de_maddpg.global_critic!r}; "
+                             f"valid: {', '.join(GLOBAL_CRITIC_NETWORKS)}")
         return self.critic_model
 
     @property
     def local_input_dim(self) -> int:
-        return self.obs_dim + self.action_dim + (self.goal_dim if self.uvfa else 0)
+        return self.obs_dim + self.action_dim + (self.goal_dim if self.algorithm.uvfa else 0)
 
     @property
     def central_input_dim(self) -> int:
-        return self.num_agents * (self.obs_dim + self.action_dim) + (self.goal_dim if self.uvfa else 0)
+        return self.num_agents * (self.obs_dim + self.action_dim) + (self.goal_dim if self.algorithm.uvfa else 0)
+
+
+_FIELDS = {"algorithm": {f.name for f in dataclasses.fields(AlgorithmOptions)},
+           "de_maddpg": {f.name for f in dataclasses.fields(DEMADDPGOptions)},
+           "spec": {f.name for f in dataclasses.fields(AlgoSpec)}}
 
 
 def optimiser(lr: float, clip: float) -> optax.GradientTransformation:
@@ -193,11 +211,13 @@ def policy_actions(spec: AlgoSpec, actors: Params, obs: jax.Array) -> jax.Array:
 def target_actions(spec: AlgoSpec, target_actors: Params, next_obs: jax.Array, key: jax.Array) -> jax.Array:
     """π'(o') of all agents, smoothed when the critics are twins (TD3). next_obs: [B, N, O] -> [B, N, A]."""
     a = policy_actions(spec, target_actors, next_obs)
-    return smooth_target_actions(key, a, spec.target_noise, spec.target_noise_clip) if spec.twin else a
+    if not spec.twin:
+        return a
+    return smooth_target_actions(key, a, spec.algorithm.target_noise, spec.algorithm.target_noise_clip)
 
 
 def _with_goal(spec: AlgoSpec, x: jax.Array, goal: jax.Array) -> jax.Array:
-    return jnp.concatenate([x, goal], axis=-1) if spec.uvfa else x
+    return jnp.concatenate([x, goal], axis=-1) if spec.algorithm.uvfa else x
 
 
 def local_inputs(spec: AlgoSpec, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:

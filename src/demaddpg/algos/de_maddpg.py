@@ -18,7 +18,7 @@ from flax import struct
 
 from demaddpg.algos.common import (
     AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
-    joint_with_own_policy, local_inputs, optimiser, policy_actions, polyak, stacked_opt_init, stacked_step,
+    joint_with_own_policy, local_inputs, policy_actions, polyak, stacked_opt_init, stacked_step,
     target_actions, td_target,
 )
 from demaddpg.algos.networks import (
@@ -48,13 +48,13 @@ class Learner:
 def init(spec: AlgoSpec, key: jax.Array) -> Learner:
     """Fresh networks (SPEC §2 initialisation): targets are copies, target critics' outputs redrawn."""
     k_actor, k_global, k_global_target, k_local, k_local_target = jax.random.split(key, 5)
-    critic_tx = optimiser(spec.critic_lr, spec.grad_clip)
+    critic_tx = spec.critic_optimiser
     actors = init_actors(spec, k_actor)
     global_critic = init_stacked(spec.global_critic_model, k_global, (spec.num_twins,), spec.central_input_dim)
     local_critics = init_stacked(spec.critic_model, k_local, (spec.num_agents,), spec.local_input_dim)
     return Learner(
         actors=actors, target_actors=actors,
-        actor_opt=stacked_opt_init(optimiser(spec.actor_lr, spec.grad_clip), actors, 1),
+        actor_opt=stacked_opt_init(spec.actor_optimiser, actors, 1),
         global_critic=global_critic, target_global_critic=target_critic_init(k_global_target, global_critic),
         global_critic_opt=stacked_opt_init(critic_tx, global_critic, 1),
         local_critics=local_critics, target_local_critics=target_critic_init(k_local_target, local_critics),
@@ -70,7 +70,7 @@ def apply_local(spec: AlgoSpec, local_critics: Params, inputs: jax.Array) -> jax
 def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, batch: Transition,
                        weights: jax.Array, key: jax.Array):
     """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
-    reward, next_obs, discount = global_bootstrap(batch, spec.gamma)
+    reward, next_obs, discount = global_bootstrap(batch, spec.algorithm.gamma)
     next_a = target_actions(spec, learner.target_actors, next_obs, key)
     next_q = apply_twins(spec.global_critic_model, learner.target_global_critic,
                          central_inputs(spec, next_obs, next_a, batch.goal))
@@ -87,7 +87,7 @@ def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, b
     `spec.local_target_range` when set."""
     next_a = policy_actions(spec, learner.target_actors, batch.next_obs)
     next_q = apply_local(spec, learner.target_local_critics, local_inputs(spec, batch.next_obs, next_a, batch.goal))
-    y = td_target(batch.reward_local.T, batch.terminated[None], next_q, spec.gamma)  # [N, B]
+    y = td_target(batch.reward_local.T, batch.terminated[None], next_q, spec.algorithm.gamma)  # [N, B]
     if spec.local_target_range is not None:  # the returns that rewards in {0, −1} allow (HER's clipping)
         y = jnp.clip(y, *spec.local_target_range)
     q = apply_local(spec, local_critics, local_inputs(spec, batch.obs, batch.actions, batch.goal))
@@ -121,7 +121,7 @@ def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.
     and los critics are applied to the N joint inputs.
     """
     critic = first_twin(learner.global_critic)
-    if spec.global_critic != "mlp":
+    if spec.de_maddpg.global_critic != "mlp":
         joint = joint_with_own_policy(batch.actions, own)  # [N(i), B, N, A]
         n = spec.num_agents
         obs = jnp.broadcast_to(batch.obs, (n,) + batch.obs.shape)
@@ -150,9 +150,9 @@ def balance_scales(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax
     `value-scale`: each critic's spread over the minibatch, sd_B(Q) (PopArt-like: values in units of their own spread);
     `grad-norm`: each critic's mean action-gradient size, mean_B ‖∇_{a_i} Q‖ at a_i = π_i(o_i).
     """
-    if spec.critic_balance == "value-scale":
+    if spec.de_maddpg.critic_balance == "value-scale":
         scales = (q_global.std(-1) + 1e-6, q_local.std(-1) + 1e-6)
-    elif spec.critic_balance == "grad-norm":
+    elif spec.de_maddpg.critic_balance == "grad-norm":
         grad_global = jax.grad(lambda a: critic_values(spec, learner, batch, a)[0].sum())(own)  # [B, N, A]
         grad_local = jax.grad(lambda a: critic_values(spec, learner, batch, a)[1].sum())(own)
         norm = lambda g: jnp.linalg.norm(g, axis=-1).mean(0) + 1e-6  # [N]
@@ -171,30 +171,31 @@ def actor_loss(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transiti
     own = policy_actions(spec, actors, batch.obs)
     q_global, q_local = critic_values(spec, learner, batch, own)
     c_global, c_local = balance_scales(spec, learner, batch, own, q_global, q_local)
-    return -jnp.sum(spec.global_weight * q_global.mean(-1) / c_global + q_local.mean(-1) / c_local)
+    return -jnp.sum(spec.de_maddpg.global_weight * q_global.mean(-1) / c_global + q_local.mean(-1) / c_local)
 
 
 def global_critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weights: jax.Array, key: jax.Array):
     """One step of the global critic and its Polyak target -> (learner, |δ| [B], loss)."""
     (loss, td_abs), grads = jax.value_and_grad(global_critic_loss, argnums=1, has_aux=True)(
         spec, learner.global_critic, learner, batch, weights, key)
-    critic, opt = stacked_step(optimiser(spec.critic_lr, spec.grad_clip), grads, learner.global_critic_opt,
+    critic, opt = stacked_step(spec.critic_optimiser, grads, learner.global_critic_opt,
                                learner.global_critic, 1)
     learner = learner.replace(global_critic=critic, global_critic_opt=opt,
-                              target_global_critic=polyak(learner.target_global_critic, critic, spec.tau))
+                              target_global_critic=polyak(learner.target_global_critic, critic, spec.algorithm.tau))
     return learner, td_abs, loss
 
 
 def local_and_actor_step(spec: AlgoSpec, learner: Learner, batch: Transition):
     """One step of the local critics, then of the actors, on one uniform minibatch; Polyak targets of both."""
     local_loss, grads = jax.value_and_grad(local_critic_loss, argnums=1)(spec, learner.local_critics, learner, batch)
-    critics, opt = stacked_step(optimiser(spec.critic_lr, spec.grad_clip), grads, learner.local_critic_opt,
+    critics, opt = stacked_step(spec.critic_optimiser, grads, learner.local_critic_opt,
                                 learner.local_critics, 1)
     learner = learner.replace(local_critics=critics, local_critic_opt=opt,
-                              target_local_critics=polyak(learner.target_local_critics, critics, spec.tau))
+                              target_local_critics=polyak(learner.target_local_critics, critics, spec.algorithm.tau))
     loss, grads = jax.value_and_grad(actor_loss, argnums=1)(spec, learner.actors, learner, batch)
-    actors, opt = stacked_step(optimiser(spec.actor_lr, spec.grad_clip), grads, learner.actor_opt, learner.actors, 1)
-    learner = learner.replace(actors=actors, actor_opt=opt, target_actors=polyak(learner.target_actors, actors, spec.tau))
+    actors, opt = stacked_step(spec.actor_optimiser, grads, learner.actor_opt, learner.actors, 1)
+    target_actors = polyak(learner.target_actors, actors, spec.algorithm.tau)
+    learner = learner.replace(actors=actors, actor_opt=opt, target_actors=target_actors)
     return learner, {"local_critic_loss": local_loss, "actor_loss": loss}
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 from typing import Annotated, Union
@@ -16,7 +15,7 @@ from demaddpg.tools.experiments.options import SweepOptions
 from demaddpg.tools.params import Params
 from demaddpg.tools.report.config import ReportConfig
 from demaddpg.tools.research.probe import Probe
-from demaddpg.training.config import PRESETS, TrainConfig
+from demaddpg.training.config import OPTIONS, PRESETS, TrainConfig
 
 
 def _preset_from_args(args: list[str]) -> TrainConfig:
@@ -40,7 +39,7 @@ RESUME_OVERRIDABLE = ("progress",)
 
 def _given_fields(args: list[str]) -> set[str]:
     """TrainConfig fields named on the command line (`--num-envs 4`, `--num_envs=4`, `--no-td3`)."""
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    names = set(OPTIONS)
     given = set()
     for arg in args:
         if not arg.startswith("--"):
@@ -58,17 +57,21 @@ def _check_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) -> 
     from demaddpg.training.rundir import read_config
 
     saved = read_config(run_dir)
-    clashes = [f"--{name.replace('_', '-')}: the run has {getattr(saved, name)!r}, the command line asks for "
-               f"{getattr(asked, name)!r}"
-               for name in sorted(given - set(RESUME_OVERRIDABLE)) if getattr(asked, name) != getattr(saved, name)]
+    clashes = [f"--{name.replace('_', '-')}: the run has {saved.option(name)!r}, the command line asks for "
+               f"{asked.option(name)!r}"
+               for name in sorted(given - set(RESUME_OVERRIDABLE)) if asked.option(name) != saved.option(name)]
     if clashes:
         raise SystemExit(f"error: cannot resume {run_dir} with different options (start a new run instead):\n  "
                          + "\n  ".join(clashes))
 
 
+TRAIN_OPTIONS = Annotated[tyro.conf.OmitArgPrefixes[TrainConfig], tyro.conf.arg(name="")]
+"""`train`'s options: TrainConfig's groups, each option a flag without its group's prefix (`--actor-lr`)."""
+
+
 def _train_command(default: TrainConfig, args: list[str]):
     def train(
-        config: Annotated[TrainConfig, tyro.conf.arg(name="")] = default,
+        config: TRAIN_OPTIONS = default,
         resume: str | None = None,
         restart: bool = False,
         max_chunks: int | None = None,
@@ -98,7 +101,7 @@ def _train_command(default: TrainConfig, args: list[str]):
             if is_finished(resume):
                 print(f"{resume} is already finished (final_eval.json exists); nothing to resume")
                 return
-            progress = config.progress if "progress" in given else None
+            progress = config.run.progress if "progress" in given else None
             print(resume_run(resume, max_chunks=max_chunks, progress_bar=progress, restart=restart))
         except ValueError as error:
             raise SystemExit(f"error: {error}")
@@ -240,8 +243,8 @@ def learned_policy_of_run(run_dir: str, seed_index: int = 0):
     run = load_run_actors(run_dir)
     trainer, actors = run.trainer, run.seed(seed_index)
     config = trainer.config
-    if config.env:
-        raise ValueError(f"{run_dir} trained on an own env ({config.env}); render it with that env's own render()")
+    if config.task.env:
+        raise ValueError(f"{run_dir} trained on an own env ({config.task.env}); render it with that env's own render()")
     return make_env(config), learned_policy(trainer.spec, actors), f"{config.algo_label} seed {seed_index}"
 
 

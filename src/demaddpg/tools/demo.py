@@ -62,10 +62,10 @@ def format_table(rows: list[dict]) -> str:
 
 def live_training(out_dir: Path, episodes: int, seed: int) -> dict:
     """A short DE-MADDPG (TD3+PER) run on Shopping Mall, then `evaluate --baselines` of it."""
-    from demaddpg.training import TrainConfig, train_run
+    from demaddpg.training import train_config, train_run
     from demaddpg.training.evaluation import evaluate_run, format_result
 
-    config = TrainConfig(algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=1, seed=seed,
+    config = train_config(algo="de_maddpg", td3=True, per=True, scenario="shopping_mall", seeds=1, seed=seed,
                          episodes=episodes, learning_starts=min(10_000, episodes * 25 // 4), eval_every=max(episodes // 4, 8),
                          final_eval_episodes=200, run_root=str(out_dir / "runs"))
     print(f"\nLive training: DE-MADDPG (TD3+PER) on shopping_mall, {episodes} episodes, 1 seed")
@@ -91,8 +91,8 @@ def committed_policy(policy_dir: Path, out_dir: Path, episodes: int, seed: int, 
                      **{m: normal_mean_ci(getattr(stats, m))
                         for m in ("residual_threat", "unprotected_threat", "global_return", "local_return",
                                   "guards_in_band")}})
-    print(f"\nCommitted learned guards ({policy_dir}: {config.algo_label}, {config.episodes} episodes, "
-          f"schedule {config.schedule}) beside the scripted policies, {episodes} episodes on the same keys:")
+    print(f"\nCommitted learned guards ({policy_dir}: {config.algo_label}, {config.schedule.episodes} episodes, "
+          f"schedule {config.schedule.kind}) beside the scripted policies, {episodes} episodes on the same keys:")
     print(format_table(rows))
     if gifs:
         render(policy=config.algo_label, episodes=1, out=out_dir / "learned.gif", seed=seed, env=env,

@@ -99,7 +99,7 @@ def count_critic_params(variant: str, num_agents: int, scenario: str = "shopping
     env = make_env(config)
     spec = algo_spec(config, make_plan(config, env.max_steps), env.num_agents, env.obs_dim, env.action_dim,
                      env.goal_dim)
-    learner = jax.eval_shape(lambda key: algorithm(config.algo).init(spec, key), jax.random.key(0))
+    learner = jax.eval_shape(lambda key: algorithm(config.algorithm.algo).init(spec, key), jax.random.key(0))
     counts = {field: count_params(getattr(learner, field)) for field in CRITIC_FIELDS if hasattr(learner, field)}
     if "critics" in counts:
         centralised = counts["critics"] if spec.centralised else 0

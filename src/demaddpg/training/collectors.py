@@ -38,8 +38,8 @@ EVAL_METRICS = ("global_return", "local_return", "residual_threat")
 
 
 def make_replay(config: TrainConfig, spec: AlgoSpec, capacity: int) -> Replay:
-    if config.per:
-        return prioritised_replay(capacity, spec.batch_size, config.per_alpha, config.per_eps)
+    if config.algorithm.per:
+        return prioritised_replay(capacity, spec.batch_size, config.replay.per_alpha, config.replay.per_eps)
     return uniform_replay(capacity, spec.batch_size)
 
 
@@ -53,8 +53,8 @@ def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: ja
     steps persist, so a guard drifts to new places instead of jittering around its policy's path."""
     key, k_random, k_noise = jax.random.split(key, 3)
     policy = policy_actions(spec, actors, obs)
-    step = config.exploration_noise * jax.random.normal(k_noise, policy.shape)
-    noise = (1.0 - config.ou_theta) * noise + step if config.exploration == "ou" else step
+    step = config.exploration.exploration_noise * jax.random.normal(k_noise, policy.shape)
+    noise = (1.0 - config.exploration.ou_theta) * noise + step if config.exploration.kind == "ou" else step
     noisy = jnp.clip(policy + noise, -1.0, 1.0)
     uniform = jax.random.uniform(k_random, policy.shape, minval=-1.0, maxval=1.0)
     return jnp.where(acting_randomly, uniform, noisy), key, noise
@@ -71,7 +71,7 @@ def guided_actions(env, env_state, explored: jax.Array, noise: jax.Array, guided
 def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay: Replay) -> Callable:
     """`store_and_train(state, transitions [S, T*E]) -> (state, losses [S], trained)`: append every
     seed's segment, then run one training phase if learning has started (losses NaN if not)."""
-    algo = algorithm(config.algo)
+    algo = algorithm(config.algorithm.algo)
 
     def train_seed(learner, buffer, key, beta):
         key, k_phase = jax.random.split(key)
@@ -97,7 +97,7 @@ def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay
 
 
 def capacity_of(config: TrainConfig, plan: Plan) -> int:
-    return min(config.buffer_size, plan.total_transitions)
+    return min(config.replay.buffer_size, plan.total_transitions)
 
 
 @struct.dataclass
@@ -170,35 +170,35 @@ def jax_trainer(config: TrainConfig) -> Trainer:
     env = make_env(config)
     plan = make_plan(config, env.max_steps)
     spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
-    algo = algorithm(config.algo)
+    algo = algorithm(config.algorithm.algo)
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = make_store_and_train(config, plan, spec, replay)
-    e = config.num_envs
+    e = config.schedule.num_envs
 
     def init_seed(seed_key):
         k_init, k_reset = jax.random.split(streams.stream(seed_key, streams.INIT))
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, e))
         example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
-                                     n_step=config.global_n_step > 1)
+                                     n_step=config.de_maddpg.global_n_step > 1)
         carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)), jnp.zeros((e, env.num_agents, env.action_dim)))
         return (algo.init(spec, k_init), replay.init(example), streams.stream(seed_key, streams.TRAIN),
                 streams.stream(seed_key, streams.EVAL), carry)
 
     @jax.jit
     def init(run_key):
-        learner, buffer, key, eval_key, carry = jax.vmap(init_seed)(streams.seed_keys(run_key, config.seeds))
+        learner, buffer, key, eval_key, carry = jax.vmap(init_seed)(streams.seed_keys(run_key, config.run.seeds))
         return TrainState(learner, buffer, key, eval_key, carry, jnp.zeros((), jnp.int32))
 
     def rollout_seed(actors, carry: EnvCarry, key, acting_randomly):
         """`segment_steps` steps of one seed's E envs -> (carry, key, transitions [T*E], finished-episode sums)."""
-        if config.guided_fraction > 0.0:
+        if config.exploration.guided_fraction > 0.0:
             key, k_guided = jax.random.split(key)
-            guided = jax.random.uniform(k_guided, (e,)) < config.guided_fraction  # [E], for the whole segment
+            guided = jax.random.uniform(k_guided, (e,)) < config.exploration.guided_fraction  # [E], for the whole segment
 
         def step(state, _):
             carry, key = state
             actions, key, noise = explore(spec, config, actors, carry.obs, key, acting_randomly, carry.noise)
-            if config.guided_fraction > 0.0:
+            if config.exploration.guided_fraction > 0.0:
                 actions = guided_actions(env, carry.env_state, actions, noise, guided, acting_randomly)
             key, k_env = jax.random.split(key)
             goal = jax.vmap(env.goal)(carry.env_state)
@@ -218,10 +218,10 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
         (carry, key), (transitions, ended, ret_g, ret_l) = jax.lax.scan(step, (carry, key), None,
                                                                         length=plan.segment_steps)
-        if config.global_n_step > 1:
+        if config.de_maddpg.global_n_step > 1:
             transitions = transitions.replace(global_n_step=n_step_targets(
-                transitions.reward_global, transitions.terminated, ended, transitions.next_obs, config.gamma,
-                config.global_n_step))
+                transitions.reward_global, transitions.terminated, ended, transitions.next_obs, config.algorithm.gamma,
+                config.de_maddpg.global_n_step))
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)  # time-major [T*E]
         return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum())
 
@@ -239,9 +239,9 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
         loss_shapes = jax.eval_shape(store_and_train, state, jax.eval_shape(
             rollout_seeds, state.learner.actors, state.collector, state.key, True)[2])[1]
-        state, acc = jax.lax.fori_loop(0, num_segments, segment, (state, empty_accumulator(loss_shapes, config.seeds)))
+        state, acc = jax.lax.fori_loop(0, num_segments, segment, (state, empty_accumulator(loss_shapes, config.run.seeds)))
         eval_keys = jax.vmap(lambda k: jax.random.fold_in(k, chunk_index))(state.eval_key)
-        return state, {**evaluate_jax(spec, env, state.learner.actors, eval_keys, config.eval_episodes), **acc.metrics()}
+        return state, {**evaluate_jax(spec, env, state.learner.actors, eval_keys, config.evaluation.eval_episodes), **acc.metrics()}
 
     chunk_jit = jax.jit(chunk, donate_argnums=0)
 
@@ -257,12 +257,12 @@ def jax_trainer(config: TrainConfig) -> Trainer:
 
 
 def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
-    """The trainer of a resolved own-env config (`config.episode_steps` set) on envs made by `env_fn()`
+    """The trainer of a resolved own-env config (`config.task.episode_steps` set) on envs made by `env_fn()`
     (called S * E + 1 times: the training envs and one evaluation env)."""
     from demaddpg.training.host_env import EnvInterface, checked_factory, evaluate_host, reset_seed, step_env
 
-    s_count, e_count, episode_steps = config.seeds, config.num_envs, config.episode_steps
-    env_fn = checked_factory(env_fn, config.env)
+    s_count, e_count, episode_steps = config.run.seeds, config.schedule.num_envs, config.task.episode_steps
+    env_fn = checked_factory(env_fn, config.task.env)
     envs = [env_fn() for _ in range(s_count * e_count)]
     eval_env = env_fn()
     interface = EnvInterface.of(envs[0])
@@ -273,7 +273,7 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
     plan = make_plan(config, episode_steps)
     n, o, a, g = interface.num_agents, interface.obs_dim, interface.action_dim, interface.goal_dim
     spec = algo_spec(config, plan, n, o, a, g)
-    algo = algorithm(config.algo)
+    algo = algorithm(config.algorithm.algo)
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = jax.jit(make_store_and_train(config, plan, spec, replay), donate_argnums=0)
     act = jax.jit(jax.vmap(lambda actors, obs, key, random, noise: explore(spec, config, actors, obs, key, random, noise),
@@ -358,12 +358,12 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object]) -> Trainer:
                 for k, v in jax.device_get(phase_losses).items():
                     losses[k] = losses.get(k, 0.0) + np.asarray(v)
         eval_keys = [jax.random.fold_in(state.eval_key[s], chunk_index) for s in range(s_count)]
-        metrics = evaluate(state.learner.actors, eval_keys, config.eval_episodes)
+        metrics = evaluate(state.learner.actors, eval_keys, config.evaluation.eval_episodes)
         count = np.maximum(finished, 1)
         metrics.update(train_global_return=sum_g / count, train_local_return=sum_l / count,
                        **{k: v / trained_phases for k, v in losses.items()})
         return state, metrics
 
-    name = config.env or str(getattr(envs[0], "metadata", {}).get("name", type(envs[0]).__name__))
+    name = config.task.env or str(getattr(envs[0], "metadata", {}).get("name", type(envs[0]).__name__))
     return Trainer(config=config, plan=plan, spec=spec, init=init, run_chunk=run_chunk, evaluate=evaluate,
                    env_label=name.rsplit(":", 1)[-1])

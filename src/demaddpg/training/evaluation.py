@@ -15,7 +15,6 @@ step keys differently).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 from functools import partial
@@ -84,14 +83,14 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
     run = load_run_actors(run_dir)
     trainer, actors, config = run.trainer, run.actors, run.trainer.config
-    if config.env and (scenario is not None or baselines):
+    if config.task.env and (scenario is not None or baselines):
         raise ValueError("--scenario and --baselines apply to runs on the built-in scenarios, not to own envs")
     keys = streams.streams(run.seed_keys, streams.TEST, seed)
-    target = config if scenario is None else dataclasses.replace(config, scenario=scenario, scenarios="")
+    target = config if scenario is None else config.replace(scenario=scenario, scenarios="")
     result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label,
               "scenario": target.scenario_label, "episodes": episodes, "seed": seed,
               "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices)}
-    if config.env:
+    if config.task.env:
         per_seed = jax.device_get(trainer.evaluate(actors, keys, episodes))
         result["policies"] = {"learned": {m: rundir.summary_stats(per_seed[m]) for m in EVAL_METRICS}}
     else:
@@ -101,7 +100,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
         if baselines:
             # The scripted policies act with forces every step whatever the learner's action repeat and space:
             # the yardstick stays the task's.
-            scripted_env = make_env(dataclasses.replace(target, action_repeat=1, action_space="force"))
+            scripted_env = make_env(target.replace(action_repeat=1, action_space="force"))
             result["paired"] = {}
             for name in POLICIES:
                 scripted = _scripted_episodes(scripted_env, policy_fn(name), keys, episodes)

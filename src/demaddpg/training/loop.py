@@ -9,7 +9,6 @@ chunk, so an interrupted run continues where it stopped and ends where an uninte
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -26,24 +25,24 @@ from demaddpg.training.state import Trainer, TrainState
 
 def resolve_with(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> TrainConfig:
     """`resolve(config)`, an own env given as `env_fn` alone named after the function."""
-    if env_fn is not None and not config.env:
-        config = dataclasses.replace(config, env=getattr(env_fn, "__name__", "own_env"))
+    if env_fn is not None and not config.task.env:
+        config = config.replace(env=getattr(env_fn, "__name__", "own_env"))
     return resolve(config)
 
 
 def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None) -> Trainer:
     """The trainer of `config` (validated here, before anything compiles).
 
-    With `config.env` (`package.module:factory`) or `env_fn`, it trains on that own PettingZoo
+    With `config.task.env` (`package.module:factory`) or `env_fn`, it trains on that own PettingZoo
     `ParallelEnv` through the host collector; otherwise on the built-in scenario(s).
     """
     config = resolve_with(config, env_fn)
-    if not config.env:
+    if not config.task.env:
         return jax_trainer(config)
     if env_fn is None:
         from demaddpg.training.host_env import load_factory
 
-        env_fn = load_factory(config.env)
+        env_fn = load_factory(config.task.env)
     return host_trainer(config, env_fn)
 
 
@@ -91,7 +90,7 @@ def train(trainer: Trainer, key: jax.Array, on_chunk: Callable[[dict, Progress],
     to the next chunk, so read or save it there.
     """
     _check_max_chunks(max_chunks)
-    plan, seeds = trainer.plan, trainer.config.seeds
+    plan, seeds = trainer.plan, trainer.config.run.seeds
     progress = start if start is not None else Progress(0, trainer.init(key), [])
     stop = plan.num_chunks if max_chunks is None else min(plan.num_chunks, progress.chunks_done + max_chunks)
     for chunk in range(progress.chunks_done, stop):
@@ -117,7 +116,7 @@ def make_train(config: TrainConfig, env_fn: Callable[[], object] | None = None) 
 
 def seed_key_array(config: TrainConfig) -> jax.Array:
     """[S] per-seed keys of the run `config` describes."""
-    return streams.seed_keys(jax.random.key(config.seed), config.seeds)
+    return streams.seed_keys(jax.random.key(config.run.seed), config.run.seeds)
 
 
 def state_template(trainer: Trainer) -> TrainState:
@@ -156,7 +155,7 @@ def load_run_learner(run_dir: str, env_fn: Callable[[], object] | None = None):
 
 
 def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, max_chunks: int | None = None) -> str:
-    """Train `config` in a new SPEC §3 run directory under `config.run_root`; returns its path.
+    """Train `config` in a new SPEC §3 run directory under `config.run.run_root`; returns its path.
 
     With `max_chunks` the run stops after that many chunks, leaving a checkpoint that
     `resume_run` continues from. Nothing is created before every option is checked.
@@ -164,7 +163,7 @@ def train_run(config: TrainConfig, env_fn: Callable[[], object] | None = None, m
     _check_max_chunks(max_chunks)
     trainer = make_trainer(config, env_fn)
     config = trainer.config
-    path = rundir.new_run_directory(config.run_root, trainer.env_label, config.algo_label)
+    path = rundir.new_run_directory(config.run.run_root, trainer.env_label, config.algo_label)
     with rundir.writer_lock(path):
         rundir.atomic_write(os.path.join(path, rundir.CONFIG), rundir.config_to_json(config))
         _drive(trainer, path, None, [], 0.0, max_chunks)
@@ -182,9 +181,9 @@ def train_in(config: TrainConfig, run_dir: str, env_fn: Callable[[], object] | N
     with rundir.writer_lock(run_dir):
         if os.path.isfile(os.path.join(run_dir, rundir.CONFIG)):
             saved = rundir.read_config(run_dir)
-            if dataclasses.replace(wanted, run_root=saved.run_root, progress=saved.progress) != saved:
+            if wanted.replace(run_root=saved.run.run_root, progress=saved.run.progress) != saved:
                 raise ValueError(f"{run_dir} holds a run of another config; remove it or choose another directory")
-            _continue(run_dir, env_fn, max_chunks, progress_bar=config.progress)
+            _continue(run_dir, env_fn, max_chunks, progress_bar=config.run.progress)
         else:
             rundir.atomic_write(os.path.join(run_dir, rundir.CONFIG), rundir.config_to_json(wanted))
             _continue(run_dir, env_fn, max_chunks)
@@ -218,7 +217,7 @@ def _continue(run_dir: str, env_fn, max_chunks: int | None, progress_bar: bool |
     if rundir.is_finished(run_dir):
         return
     if progress_bar is not None:
-        config = dataclasses.replace(config, progress=progress_bar)
+        config = config.replace(progress=progress_bar)
     trainer = make_trainer(config, env_fn)
     if restart:
         print(f"note: restarting {run_dir} from episode 0; its earlier files are in {rundir.set_aside(run_dir)}")
@@ -257,32 +256,32 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
     done = 0 if start is None else start.chunks_done
     total_episodes = plan.episodes_done(plan.total_segments)
     bar = tqdm(total=total_episodes, initial=plan.episodes_done(plan.segments_before(done)), unit="ep",
-               disable=not config.progress, desc=config.algo_label)
+               disable=not config.run.progress, desc=config.algo_label)
 
     def on_chunk(metrics: dict, progress: Progress) -> None:
         wall = elapsed + time.time() - begin
         episode = int(metrics["episode"][0])
-        rows.extend(rundir.metric_rows(metrics, config.seeds, wall))
+        rows.extend(rundir.metric_rows(metrics, config.run.seeds, wall))
         rundir.atomic_write(os.path.join(run_dir, rundir.CHECKPOINT),
                             rundir.checkpoint_bytes(progress.state, progress.chunks_done, progress.history, rows, wall))
         rundir.write_metrics_csv(metrics_path, rows)
-        rundir.log_scalars(writer, metrics, config.seeds, episode)
-        steps = (int(metrics["env_steps"][0]) - plan.segments_before(done) * plan.segment_transitions) * config.seeds
+        rundir.log_scalars(writer, metrics, config.run.seeds, episode)
+        steps = (int(metrics["env_steps"][0]) - plan.segments_before(done) * plan.segment_transitions) * config.run.seeds
         bar.update(episode - bar.n)
         bar.set_postfix({"steps/s": f"{steps / max(time.time() - begin, 1e-9):.0f}",
                          "G": f"{np.nanmean(metrics['train_global_return']):.2f}",
                          "L": f"{np.nanmean(metrics['train_local_return']):.2f}",
                          "evalG": f"{np.nanmean(metrics['global_return']):.2f}"})
 
-    result = train(trainer, jax.random.key(config.seed), on_chunk, start=start, max_chunks=max_chunks)
+    result = train(trainer, jax.random.key(config.run.seed), on_chunk, start=start, max_chunks=max_chunks)
     bar.close()
     writer.close()
     if not result.finished:
         return
     rundir.save_learner(os.path.join(run_dir, rundir.PARAMS), result.state.learner)
-    rundir.write_actors(run_dir, result.state.learner.actors, range(config.seeds), run_dir)
+    rundir.write_actors(run_dir, result.state.learner.actors, range(config.run.seeds), run_dir)
     rundir.write_final_eval(run_dir, result.final_eval, trainer.env_label, config.algo_label,
-                            config.final_eval_episodes, config.seeds, elapsed + time.time() - begin)
+                            config.evaluation.final_eval_episodes, config.run.seeds, elapsed + time.time() - begin)
 
 
 __all__ = ["Progress", "TrainResult", "load_checkpoint", "load_run_learner", "make_train", "make_trainer",

@@ -45,7 +45,7 @@ class RunActors:
     actors: object
     """Actor parameters stacked over the seeds held: [S', N, ...] leaves."""
     seed_indices: tuple[int, ...]
-    """The run's seed index of each of the S' seeds held (all of `range(config.seeds)` for a whole run)."""
+    """The run's seed index of each of the S' seeds held (all of `range(config.run.seeds)` for a whole run)."""
 
     @property
     def seed_keys(self) -> jax.Array:
@@ -57,8 +57,8 @@ class RunActors:
         if seed_index not in self.seed_indices:
             held = ", ".join(map(str, self.seed_indices))
             raise ValueError(f"seed_index must be one of the seeds held ({held}), got {seed_index}"
-                             if len(self.seed_indices) != self.trainer.config.seeds
-                             else f"seed_index must be in [0, {self.trainer.config.seeds}), got {seed_index}")
+                             if len(self.seed_indices) != self.trainer.config.run.seeds
+                             else f"seed_index must be in [0, {self.trainer.config.run.seeds}), got {seed_index}")
         position = self.seed_indices.index(seed_index)
         return jax.tree.map(lambda x: np.asarray(x[position]), self.actors)
 
@@ -87,9 +87,9 @@ def load_run_actors(path: str, env_fn: Callable[[], object] | None = None) -> Ru
     trainer = make_trainer(config, env_fn)
     if os.path.isfile(params):
         learner = rundir.load_learner(params, state_template(trainer).learner)
-        return RunActors(trainer, learner.actors, tuple(range(trainer.config.seeds)))
+        return RunActors(trainer, learner.actors, tuple(range(trainer.config.run.seeds)))
     if os.path.isfile(actors_file):
-        indices = read_seed_indices(path, trainer.config.seeds)
+        indices = read_seed_indices(path, trainer.config.run.seeds)
         actors = rundir.load_learner(actors_file, _actor_template(trainer, len(indices)),
                                      f"the actors of {len(indices)} seed(s) (flax msgpack)")
         return RunActors(trainer, actors, indices)
@@ -106,7 +106,7 @@ def export_policy(run_dir: str, out_dir: str, seed_indices: tuple[int, ...] | No
     """Write the actors of `seed_indices` (default: every seed) of a run or policy directory to `out_dir`,
     with its config; a full export also copies its metrics and evaluations."""
     run = load_run_actors(run_dir)
-    if run.trainer.config.env:
+    if run.trainer.config.task.env:
         raise ValueError("only runs on the built-in scenarios can be exported (an own env is code, not data)")
     indices = run.seed_indices if seed_indices is None else tuple(seed_indices)
     for i in indices:
@@ -117,7 +117,7 @@ def export_policy(run_dir: str, out_dir: str, seed_indices: tuple[int, ...] | No
     os.makedirs(out_dir, exist_ok=True)
     rundir.atomic_write(os.path.join(out_dir, rundir.CONFIG), rundir.config_to_json(run.trainer.config))
     write_actors(out_dir, stacked, indices, os.path.normpath(run_dir))
-    if indices == tuple(range(run.trainer.config.seeds)):
+    if indices == tuple(range(run.trainer.config.run.seeds)):
         for pattern in COPIED:
             for file in glob.glob(os.path.join(run_dir, pattern)):
                 if os.path.abspath(os.path.dirname(file)) != os.path.abspath(out_dir):

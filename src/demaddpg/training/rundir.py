@@ -28,7 +28,7 @@ import numpy as np
 from flax import serialization
 
 from demaddpg.stats import summary_stats
-from demaddpg.training.config import TrainConfig, check_config
+from demaddpg.training.config import GROUPS, OPTIONS, RENAMED, TrainConfig, check_config, train_config
 
 T = TypeVar("T")
 
@@ -96,22 +96,41 @@ def read_run_file(path: str, parse: Callable[[bytes], T], expected: str) -> T:
 
 
 def config_to_json(config: TrainConfig) -> str:
+    """The config as config.json holds it: one JSON object per option group (`{"run": {...}, "task": {...}}`)."""
     return json.dumps(dataclasses.asdict(config), indent=2)
 
 
 def config_from_json(text: str | bytes) -> TrainConfig:
-    """The TrainConfig of a config.json, every field checked (ValueError)."""
+    """The TrainConfig of a config.json, every option checked (ValueError). Reads the grouped form that
+    `config_to_json` writes and the flat one (`{"algo": ..., "actor_lr": ...}`) of the run directories
+    written before the option groups."""
     raw = json.loads(text)
     if not isinstance(raw, dict):
         raise ValueError(f"a JSON object of options is expected, got {type(raw).__name__}")
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = sorted(set(raw) - known)
+    if any(isinstance(raw.get(group), dict) for group in GROUPS):  # the flat form's schedule and exploration are strings
+        unknown = sorted(set(raw) - set(GROUPS))
+        if unknown:
+            raise ValueError(f"it has option groups this version does not know: {unknown} (valid groups: "
+                             f"{', '.join(GROUPS)}; a run directory of another demaddpg?)")
+        bad = sorted(name for name, value in raw.items() if not isinstance(value, dict))
+        if bad:
+            raise ValueError(f"its option groups {bad} are not JSON objects")
+        flat = {}
+        for group, fields in raw.items():
+            known = {f.name: RENAMED.get((group, f.name), f.name) for f in dataclasses.fields(GROUPS[group])}
+            unknown = sorted(set(fields) - set(known))
+            if unknown:
+                raise ValueError(f"its group {group!r} has options this version does not know: {unknown} "
+                                 "(a run directory of a newer demaddpg?)")
+            flat.update({known[name]: value for name, value in fields.items()})
+        raw = flat
+    unknown = sorted(set(raw) - set(OPTIONS))
     if unknown:
         raise ValueError(f"it has options this version does not know: {unknown} "
                          "(a run directory of an older demaddpg?)")
     if isinstance(raw.get("hidden"), list):
         raw["hidden"] = tuple(raw["hidden"])
-    config = TrainConfig(**raw)
+    config = train_config(**raw)
     check_config(config)
     return config
 

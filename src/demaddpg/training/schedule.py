@@ -83,42 +83,43 @@ def update_counts(config: TrainConfig) -> tuple[int, int, int]:
     """(segment_steps, critic_steps, actor_steps) of the config's schedule, E envs included;
     segment_steps counts decisions, the config's intervals environment steps (so with action
     repeat k a phase still follows every train_every environment steps, rounded up to whole decisions)."""
-    e = config.num_envs
-    delay = config.policy_delay if (config.td3 or config.algo == "matd3") else 1
-    decisions = lambda env_steps: -(-env_steps // config.action_repeat)
-    if config.schedule == "interval":
-        if config.algo == "de_maddpg":
-            global_every, local_every = decisions(config.global_interval), decisions(config.local_interval)
+    schedule, algo = config.schedule, config.algorithm.algo
+    e = schedule.num_envs
+    delay = config.algorithm.policy_delay if config.algorithm.twin else 1
+    decisions = lambda env_steps: -(-env_steps // config.task.action_repeat)
+    if schedule.kind == "interval":
+        if algo == "de_maddpg":
+            global_every, local_every = decisions(schedule.global_interval), decisions(schedule.local_interval)
             steps = math.lcm(global_every, local_every)
             return steps, e * steps // global_every, e * steps // local_every
-        return decisions(config.local_interval), delay * e, e
-    if config.algo == "de_maddpg":
-        return decisions(config.train_every), e * config.global_updates, e * config.local_updates
-    return decisions(config.train_every), e * config.baseline_updates * delay, e * config.baseline_updates
+        return decisions(schedule.local_interval), delay * e, e
+    if algo == "de_maddpg":
+        return decisions(schedule.train_every), e * schedule.global_updates, e * schedule.local_updates
+    return decisions(schedule.train_every), e * schedule.baseline_updates * delay, e * schedule.baseline_updates
 
 
 def make_plan(config: TrainConfig, max_steps: int) -> Plan:
     """The plan of a resolved config for episodes of `max_steps` steps (ValueError if it would never train)."""
     segment_steps, critic_steps, actor_steps = update_counts(config)
-    per_segment = config.num_envs * segment_steps
+    per_segment = config.schedule.num_envs * segment_steps
     notes = []
-    wanted = config.episodes * max_steps
+    wanted = config.schedule.episodes * max_steps
     total_segments = max(1, round(wanted / per_segment))
     if total_segments * per_segment != wanted:
         notes.append(f"budget rounded to whole training phases: {total_segments * per_segment} transitions "
                      f"({total_segments * per_segment / max_steps:g} episodes) instead of {wanted} "
-                     f"({config.episodes} episodes); a phase follows every {per_segment} transitions")
-    chunk_wanted = config.eval_every * max_steps
+                     f"({config.schedule.episodes} episodes); a phase follows every {per_segment} transitions")
+    chunk_wanted = config.evaluation.eval_every * max_steps
     chunk_segments = min(total_segments, max(1, round(chunk_wanted / per_segment)))
     if chunk_segments * per_segment != chunk_wanted:
         notes.append(f"evaluation every {chunk_segments * per_segment / max_steps:g} episodes instead of "
-                     f"{config.eval_every} (whole training phases)")
-    plan = Plan(num_envs=config.num_envs, max_steps=max_steps, segment_steps=segment_steps, critic_steps=critic_steps,
-                actor_steps=actor_steps, total_segments=total_segments, chunk_segments=chunk_segments,
-                learning_starts=config.learning_starts, notes=tuple(notes))
+                     f"{config.evaluation.eval_every} (whole training phases)")
+    plan = Plan(num_envs=config.schedule.num_envs, max_steps=max_steps, segment_steps=segment_steps,
+                critic_steps=critic_steps, actor_steps=actor_steps, total_segments=total_segments, chunk_segments=chunk_segments,
+                learning_starts=config.replay.learning_starts, notes=tuple(notes))
     if plan.learning_starts >= plan.total_transitions:
         raise ValueError(f"this run would never train: learning_starts ({plan.learning_starts}) >= all the "
-                         f"transitions it collects ({plan.total_transitions} = {config.episodes} episodes x "
+                         f"transitions it collects ({plan.total_transitions} = {config.schedule.episodes} episodes x "
                          f"{max_steps} steps); raise --episodes or lower --learning-starts")
     return plan
 
@@ -127,12 +128,13 @@ def per_beta(config: TrainConfig, plan: Plan, segment):
     """PER's importance exponent after segment `segment`: annealed linearly from per_beta_start to 1
     over per_beta_episodes episodes of stored transitions."""
     episodes = (segment + 1) * plan.segment_transitions / plan.max_steps
-    return config.per_beta_start + (1.0 - config.per_beta_start) * jnp.minimum(1.0, episodes / config.per_beta_episodes)
+    replay = config.replay
+    return replay.per_beta_start + (1.0 - replay.per_beta_start) * jnp.minimum(1.0, episodes / replay.per_beta_episodes)
 
 
 def needs_layout(config: TrainConfig) -> bool:
     """Whether the config's networks read the built-in observation layout (entity or los critic, los actor features)."""
-    return config.global_critic != "mlp" or config.actor_features != "none"
+    return config.de_maddpg.global_critic != "mlp" or config.algorithm.actor_features != "none"
 
 
 def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, action_dim: int, goal_dim: int,
@@ -144,15 +146,12 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
 
         layout = observation_layout(make_env(config))
     if layout is not None:
-        layout.check(obs_dim, f"--global-critic {config.global_critic} / --actor-features {config.actor_features}")
+        layout.check(obs_dim, f"--global-critic {config.de_maddpg.global_critic} / "
+                              f"--actor-features {config.algorithm.actor_features}")
+    clip = config.de_maddpg.clip_local_targets
     return AlgoSpec(
-        algo=config.algo, num_agents=num_agents, obs_dim=obs_dim, action_dim=action_dim, goal_dim=goal_dim,
-        hidden=tuple(config.hidden), twin=config.td3 or config.algo == "matd3", per=config.per, uvfa=config.uvfa,
-        critic_steps=plan.critic_steps, actor_steps=plan.actor_steps, batch_size=config.batch_size,
-        gamma=config.gamma, tau=config.tau, actor_lr=config.actor_lr, critic_lr=config.critic_lr,
-        grad_clip=config.grad_clip, target_noise=config.target_noise, target_noise_clip=config.target_noise_clip,
-        global_weight=config.global_weight, critic_balance=config.critic_balance,
-        global_critic=config.global_critic, actor_features=config.actor_features, layout=layout,
-        local_target_range=(-config.action_repeat / (1.0 - config.gamma), 0.0) if config.clip_local_targets else None,
-        num_visible=layout.num_visible if layout is not None else 0,
+        algorithm=config.algorithm, de_maddpg=config.de_maddpg, num_agents=num_agents, obs_dim=obs_dim,
+        action_dim=action_dim, goal_dim=goal_dim, critic_steps=plan.critic_steps, actor_steps=plan.actor_steps,
+        batch_size=config.replay.batch_size, layout=layout, num_visible=layout.num_visible if layout is not None else 0,
+        local_target_range=(-config.task.action_repeat / (1.0 - config.algorithm.gamma), 0.0) if clip else None,
     )

@@ -55,5 +55,5 @@ class Trainer(NamedTuple):
 
     def final_eval(self, state: TrainState, run_key: jax.Array) -> dict:
         """Per-seed evaluation of the final policies on the FINAL_EVAL key stream -> [S] arrays."""
-        keys = streams.streams(streams.seed_keys(run_key, self.config.seeds), streams.FINAL_EVAL)
-        return self.evaluate(state.learner.actors, keys, self.config.final_eval_episodes)
+        keys = streams.streams(streams.seed_keys(run_key, self.config.run.seeds), streams.FINAL_EVAL)
+        return self.evaluate(state.learner.actors, keys, self.config.evaluation.final_eval_episodes)

@@ -1,6 +1,6 @@
 """The independent key streams folded out of each seed's key (all in one place).
 
-Seed s of a run with seed `config.seed` has the key `split(key(config.seed), seeds)[s]`; each
+Seed s of a run with seed `config.run.seed` has the key `split(key(config.run.seed), seeds)[s]`; each
 use below folds in its own stream number, so evaluation keys never overlap training keys.
 """
 

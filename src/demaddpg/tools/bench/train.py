@@ -81,9 +81,9 @@ def measure(variant: str, args: TrainBench, seeds: int) -> dict:
     first_training_chunk = next(c for c in range(plan.num_chunks)
                                 if not plan.acting_randomly(plan.segments_before(c)))
     if first_training_chunk < 2:
-        raise ValueError(f"the warm-up of {config.learning_starts} transitions must cover two whole chunks "
+        raise ValueError(f"the warm-up of {config.replay.learning_starts} transitions must cover two whole chunks "
                          f"to time one: lower eval_every")
-    state = jax.block_until_ready(trainer.init(jax.random.key(config.seed)))
+    state = jax.block_until_ready(trainer.init(jax.random.key(config.run.seed)))
     state, compile_chunk_s = _timed_chunk(trainer, state, 0)
     state, warm_s = _timed_chunk(trainer, state, 1)
     for chunk in range(2, first_training_chunk):  # the rest of the warm-up, and the partly-warm chunk
@@ -94,7 +94,7 @@ def measure(variant: str, args: TrainBench, seeds: int) -> dict:
         train_s.append(seconds)
     train_chunk_s = float(np.median(train_s))
     start = time.perf_counter()
-    jax.block_until_ready(trainer.final_eval(state, jax.random.key(config.seed)))
+    jax.block_until_ready(trainer.final_eval(state, jax.random.key(config.run.seed)))
     final_eval_s = time.perf_counter() - start  # includes compiling the final evaluation: an upper bound
 
     chunk_episodes = plan.episodes_done(plan.chunk_segments)

@@ -129,13 +129,13 @@ def bench_updates(args: UpdatesBench) -> tuple[list[dict], list[dict]]:
     for variant in args.variants.split(","):
         networks = ({"global_critic": args.global_critic, "actor_features": args.actor_features}
                     if variant.startswith("de_maddpg") else {})
-        config = resolve(dataclasses.replace(variant_config(variant, **networks), scenario=args.scenario,
+        config = resolve(variant_config(variant, **networks).replace(scenario=args.scenario,
                                              batch_size=args.batch_size, num_envs=1,
                                              episodes=args.capacity // 25 + 1, learning_starts=args.batch_size))
         env = make_env(config)
         plan = make_plan(config, env.max_steps)
         spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
-        algo, replay = algorithm(config.algo), make_replay(config, spec, args.capacity)
+        algo, replay = algorithm(config.algorithm.algo), make_replay(config, spec, args.capacity)
         data = random_transitions(jax.random.key(0), args.capacity, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim)
         buffer = replay.add(replay.init(jax.tree.map(lambda x: x[0], data)), data)
         learner = jax.jit(lambda k: algo.init(spec, k))(jax.random.key(1))
@@ -151,7 +151,7 @@ def bench_updates(args: UpdatesBench) -> tuple[list[dict], list[dict]]:
                 learner, buffer, _ = phase(learner, buffer, jax.random.key(3 + repeat * args.phases + i))
             jax.block_until_ready(learner)
             seconds = min(seconds, (time.perf_counter() - start) / args.phases)
-        if args.breakdown and config.algo == "de_maddpg":
+        if args.breakdown and config.algorithm.algo == "de_maddpg":
             parts.extend(de_maddpg_parts(variant, spec, replay, learner, buffer, machine_rate, args.repeats))
         rows.append({"variant": variant, "phases_per_s": 1.0 / seconds, "ms_per_phase": 1e3 * seconds,
                      "gflop_per_phase": flops / 1e9, "gflop_per_s": flops / seconds / 1e9,

@@ -57,14 +57,14 @@ def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None 
                 continue
             config = preset.cell_config(scenario, variant)
             evals = tuple(scenario.split("+")) if preset.multi_scenario else \
-                (config.scenario,) if preset.evaluate_baselines else ()
+                (config.task.scenario,) if preset.evaluate_baselines else ()
             groups = ([(f"vmap{seeds}", {"seed": 0, "seeds": seeds})] if layout.vmap_seeds
                       else [(f"seed{k}", {"seed": k, "seeds": 1}) for k in range(seeds)])
             for group, seeding in groups:
                 unit_id = f"{scenario}/{variant.name}/{group}"
-                units.append(Unit(unit_id, scenario, variant.name, dataclasses.replace(config, **seeding),
+                units.append(Unit(unit_id, scenario, variant.name, config.replace(**seeding),
                                   os.path.join(sweep_dir, CELLS, scenario, variant.name, group), sweep_dir, evals,
-                                  config.final_eval_episodes if evals else 0, preset.evaluate_baselines))
+                                  config.evaluation.final_eval_episodes if evals else 0, preset.evaluate_baselines))
     return units
 
 

@@ -13,13 +13,12 @@ on the very episodes the learned policy plays), which `demaddpg sweep --summary`
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 from demaddpg.envs import SCENARIOS
-from demaddpg.training.config import DE_MADDPG_ONLY
+from demaddpg.training.config import group_options
 from demaddpg.training.config import PRESETS as TRAIN_PRESETS
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import TrainConfig, train_config
 
 
 @dataclass(frozen=True)
@@ -44,7 +43,7 @@ class Scene:
 
 def algorithm(algo: str, td3: bool = False, per: bool = False, uvfa: bool = False) -> Variant:
     """The variant of `algo` with the given flags, named as in the paper's tables (`TrainConfig.algo_label`)."""
-    label = TrainConfig(algo=algo, td3=td3, per=per, uvfa=uvfa).algo_label
+    label = train_config(algo=algo, td3=td3, per=per, uvfa=uvfa).algo_label
     return Variant(label, (("algo", algo), ("td3", td3), ("per", per), ("uvfa", uvfa)))
 
 
@@ -84,18 +83,18 @@ class SweepPreset:
         """The TrainConfig of the cell `scenario` (a label of `cell_scenarios`) × `variant`, before seeds."""
         where = {"scenario": scenario.split("+")[0], "scenarios": scenario.replace("+", ",")} if self.multi_scenario \
             else {"scenario": scenario, "scenarios": "", **dict(self.scene(scenario).overrides)}
-        config = dataclasses.replace(self.base, **where, **dict(variant.overrides), progress=False)
-        return config if self.episodes is None else dataclasses.replace(config, episodes=self.episodes)
+        config = self.base.replace(**where, **dict(variant.overrides), progress=False)
+        return config if self.episodes is None else config.replace(episodes=self.episodes)
 
     def scene(self, name: str) -> Scene:
         """The scene called `name`: one of `scenes`, else the plain scenario of that name."""
         return next((s for s in self.scenes if s.name == name), Scene(name, ()))
 
 
-PAPER_BASE = dataclasses.replace(TRAIN_PRESETS["paper"], progress=False)
+PAPER_BASE = TRAIN_PRESETS["paper"].replace(progress=False)
 """SPEC §2's protocol (train's `paper` preset): 1 000 final-evaluation episodes per seed."""
 
-SMOKE_BASE = TrainConfig(
+SMOKE_BASE = train_config(
     episodes=8, num_envs=2, batch_size=32, hidden=(16,), eval_every=4, eval_episodes=4, final_eval_episodes=4,
     learning_starts=50, buffer_size=150, progress=False,
 )
@@ -114,7 +113,7 @@ PAPER_MULTI_VARIANTS = (
 """Tables III-IV's columns: DE-MAUPG (TD3+PER), (TD3), (PER), plain, MAUPG (maddpg+uvfa), UVFA (ddpg+uvfa)."""
 
 PROTECT = Variant("protect", tuple(
-    (name, getattr(TRAIN_PRESETS["protect"], name))
+    (name, TRAIN_PRESETS["protect"].option(name))
     for name in ("algo", "td3", "per", "uvfa", "global_n_step", "clip_local_targets")))
 """train's `protect` preset as a variant: DE-MADDPG (TD3+PER), n-step (n = 5) global targets, clipped local targets."""
 
@@ -155,7 +154,7 @@ the task, so its rows are the body rule's task, with noop and greedy evaluated u
 options hold each decision for k steps (`--action-repeat`); their random warm-up covers the same episodes as the
 others' (learning_starts / k transitions, at least a minibatch), and gamma 0.774 ≈ 0.95⁵ keeps the paper's horizon in time.
 `goal-actions` makes an action a place to stand relative to the VIP, steered to by a fixed controller (`--action-space goal`)."""
-FIDELITY_BASE = TrainConfig(
+FIDELITY_BASE = train_config(
     episodes=3000, batch_size=2048, hidden=(64, 64), learning_starts=10_000, eval_every=200, eval_episodes=100,
     final_eval_episodes=500, progress=False,
 )
@@ -168,9 +167,9 @@ def fidelity_variant(option: str, algo: str) -> Variant | None:
     """The variant `<option>/<algo>` of the fidelity grid, or None where the option does not apply to the algorithm."""
     overrides = FIDELITY_OPTIONS[option]  # the grid has no cell of DE-MADDPG's critic options with another algorithm
     variant = FIDELITY_ALGOS[algo]
-    if dict(variant.overrides)["algo"] != "de_maddpg" and any(name in overrides for name in DE_MADDPG_ONLY):
+    if dict(variant.overrides)["algo"] != "de_maddpg" and any(name in overrides for name in group_options("de_maddpg")):
         return None
-    warm_up = max(FIDELITY_BASE.batch_size, FIDELITY_BASE.learning_starts // overrides.get("action_repeat", 1))
+    warm_up = max(FIDELITY_BASE.replay.batch_size, FIDELITY_BASE.replay.learning_starts // overrides.get("action_repeat", 1))
     return Variant(f"{option}/{algo}", variant.overrides + tuple(overrides.items()) + (("learning_starts", warm_up),))
 
 
@@ -192,7 +191,7 @@ PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),)
 
 PROTECT_LOS = Variant("protect+los", PROTECT.overrides + (("global_critic", "los"), ("actor_features", "los")))
 """protect with the line-of-sight global critic and line-of-sight actor features (issue 20)."""
-BLOCKING_BASE = dataclasses.replace(FIDELITY_BASE, episodes=2000)
+BLOCKING_BASE = FIDELITY_BASE.replace(episodes=2000)
 """The blocking grid's cells: the fidelity cell at the 2 000 episodes of `results/grid_2000/` (the line-of-sight
 critic costs about ten times the MLP's update, so the paper's 20 000 episodes are a GPU's budget: `--episodes`)."""
 

@@ -97,7 +97,8 @@ def sweep_status(out: str) -> tuple[dict, list[UnitStatus]]:
         else:
             state = "pending"
         saved = read_json(os.path.join(unit.run_dir, rundir.CONFIG))
-        out_list.append(UnitStatus(unit, state, episodes, saved["episodes"] if saved else unit.config.episodes, record))
+        config = rundir.config_from_json(json.dumps(saved)) if saved else unit.config
+        out_list.append(UnitStatus(unit, state, episodes, config.schedule.episodes, record))
     return plan, out_list
 
 
@@ -136,7 +137,7 @@ def format_presets() -> str:
     lines = []
     for preset in PRESETS.values():
         cells = len(preset.cell_scenarios()) * len(preset.variants)
-        episodes = preset.episodes if preset.episodes is not None else preset.base.episodes
+        episodes = preset.episodes if preset.episodes is not None else preset.base.schedule.episodes
         if episodes is None:
             pie = not preset.multi_scenario and "pie_in_the_face" in preset.scenarios
             episodes = "20 000" + (" (10 000 on pie_in_the_face)" if pie else "")

@@ -93,8 +93,8 @@ def write_summary(sweep_dir: str, out_dir: str) -> str:
     cells = cells_by_scene(units)
     first = next(iter(next(iter(cells.values())).values()))
     config = first[0].config
-    budget = config.episodes if config.episodes is not None else "20 000 (10 000 on pie_in_the_face)"
-    seeds = sum(u.config.seeds for u in first)
+    budget = config.schedule.episodes if config.schedule.episodes is not None else "20 000 (10 000 on pie_in_the_face)"
+    seeds = sum(u.config.run.seeds for u in first)
     os.makedirs(out_dir, exist_ok=True)
     summary_command = f"demaddpg sweep --summary {sweep_dir}" + (
         "" if os.path.abspath(out_dir) == os.path.abspath(sweep_dir) else f" --summary-out {out_dir}")
@@ -102,10 +102,10 @@ def write_summary(sweep_dir: str, out_dir: str) -> str:
              f"Regenerate: `{plan['command']}` (restart-safe), then `{summary_command}`. Every number is a per-episode "
              f"return, mean ± 95% CI (Student t) over {seeds} seeds, each seed's value the mean of "
              f"{first[0].eval_episodes} evaluation episodes. Budget: {budget} training episodes per seed "
-             f"(the paper: 20 000), learning from {max(u.config.learning_starts for u in units)} random transitions "
+             f"(the paper: 20 000), learning from {max(u.config.replay.learning_starts for u in units)} random transitions "
              "on. noop and greedy play the very same episodes as the learned policies (same keys); *Δ noop* is "
              "learned − noop on those episodes (positive: the guards protect better than standing still). Learning "
-             f"curves: each point is the periodic evaluation ({config.eval_episodes} episodes per seed) whose keys "
+             f"curves: each point is the periodic evaluation ({config.evaluation.eval_episodes} episodes per seed) whose keys "
              "change from point to point but are shared by every cell, so the curves of one scene move together "
              "with the difficulty of that point's episodes; the dashed and dotted lines are noop and greedy on the "
              "final evaluation's episodes.", ""]

@@ -3,7 +3,7 @@
 separate critics and has no α. From the final evaluation the report's Tables I–II use.
 
 A task's section exists when its MADDPG runs (single-scenario, built-in scenario) cover at least two
-distinct α: a run's α is config.alpha, or its scenario's default (`demaddpg.envs.DEFAULTS`) when
+distinct α: a run's α is config.task.alpha, or its scenario's default (`demaddpg.envs.DEFAULTS`) when
 unset. α is an environment option, so the tables show each α as its own column; here the task is
 named without it.
 """
@@ -28,12 +28,12 @@ DISENTANGLED = ("de_maddpg",)
 
 
 def run_alpha(config: TrainConfig) -> float | None:
-    """The α a run trained with: config.alpha, else its scenario's default (None for an own environment)."""
-    if config.alpha is not None:
-        return float(config.alpha)
-    if config.env or config.scenario not in DEFAULTS:
+    """The α a run trained with: config.task.alpha, else its scenario's default (None for an own environment)."""
+    if config.task.alpha is not None:
+        return float(config.task.alpha)
+    if config.task.env or config.task.scenario not in DEFAULTS:
         return None
-    return float(DEFAULTS[config.scenario].alpha)
+    return float(DEFAULTS[config.task.scenario].alpha)
 
 
 def alpha_free_task(config: TrainConfig) -> str:
@@ -50,10 +50,10 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
     """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label, alpha,
     runs, metrics: {metric: summary_stats}}] (one point per label and α, seeds pooled, by label then α),
     de_maddpg: [{label, runs, metrics}]}. Numbers are the final evaluation's per-seed values."""
-    single = [g for g in groups if not g.multi and not g.config.env]
+    single = [g for g in groups if not g.multi and not g.config.task.env]
     rows = []
     for task in dict.fromkeys(alpha_free_task(g.config) for g in single):
-        entangled = [g for g in single if g.config.algo in ENTANGLED and alpha_free_task(g.config) == task
+        entangled = [g for g in single if g.config.algorithm.algo in ENTANGLED and alpha_free_task(g.config) == task
                      and run_alpha(g.config) is not None]
         if len({run_alpha(g.config) for g in entangled}) < 2:
             continue
@@ -62,10 +62,10 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
             points.setdefault((g.label, run_alpha(g.config)), []).append(g)
         maddpg = [{"label": label, "alpha": alpha, "runs": sum(len(g.runs) for g in members), "metrics": _stats(members)}
                   for (label, alpha), members in sorted(points.items())]
-        de = [{"label": g.label + (f" [alpha={g.config.alpha}]" if g.config.alpha is not None else ""),
+        de = [{"label": g.label + (f" [alpha={g.config.task.alpha}]" if g.config.task.alpha is not None else ""),
                "runs": len(g.runs), "metrics": _stats([g])}
-              for g in single if g.config.algo in DISENTANGLED and alpha_free_task(g.config) == task]
-        rows.append({"task": task, "default_alpha": float(DEFAULTS[entangled[0].config.scenario].alpha),
+              for g in single if g.config.algorithm.algo in DISENTANGLED and alpha_free_task(g.config) == task]
+        rows.append({"task": task, "default_alpha": float(DEFAULTS[entangled[0].config.task.scenario].alpha),
                      "maddpg": maddpg, "de_maddpg": de})
     return rows
 

@@ -48,7 +48,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
               "final evaluation per seed in the raw-data JSON of InstaDeep's marl-eval (`data_process_pipeline`).", ""]
     lines += ["## Runs", ""] + md_table(
         ["experiment", "trained on", "seeds", "run directories"],
-        [[g.label, g.task, str(sum(r.config.seeds for r in g.runs)),
+        [[g.label, g.task, str(sum(r.config.run.seeds for r in g.runs)),
           ", ".join(os.path.relpath(r.path, config.runs) for r in g.runs)] for g in groups]) + [""]
     return "\n".join(lines + [f"Note: {n}" for n in notes]) + "\n"
 

@@ -109,7 +109,7 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
                     if policy in policies:
                         for i, v in enumerate(policies[policy][metric]["per_seed"]):
                             if v is not None:
-                                seen[(run.config.seed, run.config.seeds, i, v)] = float(v)
+                                seen[(run.config.run.seed, run.config.run.seeds, i, v)] = float(v)
             if seen:
                 levels.setdefault(policy, {})[metric] = (float(np.mean(list(seen.values()))), len(seen))
     return levels

@@ -74,7 +74,7 @@ def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[st
         if policies is None or "noop" not in policies:
             continue
         for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
-            values[(run.config.seed, run.config.seeds, i)] = {
+            values[(run.config.run.seed, run.config.run.seeds, i)] = {
                 "noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
     return values
 

@@ -3,7 +3,6 @@ section of the report is computed from."""
 
 from __future__ import annotations
 
-import dataclasses
 import glob
 import json
 import os
@@ -42,7 +41,7 @@ class Run:
 
     @property
     def multi(self) -> bool:
-        return not self.config.env and len(self.config.scenario_list) > 1
+        return not self.config.task.env and len(self.config.scenario_list) > 1
 
 
 def find_run_dirs(root: str) -> list[str]:
@@ -100,18 +99,18 @@ def load_run(path: str) -> Run:
 def comparable(config: TrainConfig) -> dict:
     """The config without the fields that do not change the experiment (and, for multi-scenario
     runs, without `scenario`, which `scenarios` overrides)."""
-    raw = dataclasses.asdict(config)
+    raw = config.options()
     for name in SEED_FIELDS:
         raw.pop(name)
-    if config.scenarios:
+    if config.task.scenarios:
         raw.pop("scenario")
     return raw
 
 
 def env_options(config: TrainConfig) -> list[str]:
     """`name=value` of every environment override that is set."""
-    options = [f"{name}={getattr(config, name)}" for name in ENV_FIELDS[:-1] if getattr(config, name) is not None]
-    return options + [f"{k}={v}" for k, v in sorted(config.env_overrides.items())]
+    options = [f"{name}={config.option(name)}" for name in ENV_FIELDS[:-1] if config.option(name) is not None]
+    return options + [f"{k}={v}" for k, v in sorted(config.task.env_overrides.items())]
 
 
 def task_label(config: TrainConfig, scenario: str | None = None) -> str:
@@ -193,7 +192,7 @@ def label_options(groups: list[Group]) -> None:
         buckets[(g.variant, column)].append(_option_fields(g.config))
     varying = sorted({name for bucket in buckets.values() if len(bucket) > 1 for name in bucket[0]
                       if len({repr(d[name]) for d in bucket}) > 1})
-    default = dataclasses.asdict(TrainConfig())
+    default = TrainConfig().options()
     for g in groups:
         values = _option_fields(g.config)
         g.options = ", ".join(f"{name}={_show(values[name])}" for name in varying if values[name] != default[name])
@@ -220,8 +219,8 @@ def evaluate_missing(runs: list[Run]) -> None:
         if run.multi and run.final is not None:
             for scenario in run.config.scenario_list:
                 if scenario not in run.per_scenario:
-                    print(f"evaluating {run.path} on {scenario} ({run.config.final_eval_episodes} episodes)", flush=True)
-                    evaluate_run(run.path, episodes=run.config.final_eval_episodes, scenario=scenario)
+                    print(f"evaluating {run.path} on {scenario} ({run.config.evaluation.final_eval_episodes} episodes)", flush=True)
+                    evaluate_run(run.path, episodes=run.config.evaluation.final_eval_episodes, scenario=scenario)
             run.per_scenario = learned_evals(run.path)
 
 

@@ -76,7 +76,7 @@ def episode_keys(key: jax.Array, episodes: int, horizon: int) -> tuple[jax.Array
 
 def critic_rewards(spec: AlgoSpec) -> dict[str, str]:
     """{critic name: the reward it learns} of the spec's algorithm (its module's `CRITIC_REWARDS`)."""
-    return algorithm(spec.algo).CRITIC_REWARDS
+    return algorithm(spec.algorithm.algo).CRITIC_REWARDS
 
 
 def has_team_critic(spec: AlgoSpec) -> bool:
@@ -87,18 +87,18 @@ def agent_critic(spec: AlgoSpec) -> str:
     """The name of the algorithm's per-agent critic: the one that is not the team critic."""
     names = [name for name in critic_rewards(spec) if name != TEAM_CRITIC]
     if len(names) != 1:
-        raise ValueError(f"diagnosis reads one per-agent critic; {spec.algo} has {names}")
+        raise ValueError(f"diagnosis reads one per-agent critic; {spec.algorithm.algo} has {names}")
     return names[0]
 
 
 def team_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
     """Q_g,1(s, a) of one state (algorithms with a team critic). obs: [N, O], actions: [N, A], goal: [G] -> []."""
-    return algorithm(spec.algo).state_critics(spec, learner, obs, actions, goal)[TEAM_CRITIC]
+    return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[TEAM_CRITIC]
 
 
 def agent_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
     """The per-agent critic of one state -> [N]: Q_l,i(o_i, a_i) (de_maddpg) or Q_i,1 (baselines)."""
-    return algorithm(spec.algo).state_critics(spec, learner, obs, actions, goal)[agent_critic(spec)]
+    return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[agent_critic(spec)]
 
 
 def own_action_gradients(fn, actions: jax.Array) -> jax.Array:
@@ -307,7 +307,7 @@ def diagnose(trainer, learner, key: jax.Array, episodes: int = 200, horizon: int
     if horizon < max_steps:
         raise ValueError(f"horizon must be >= the episode length {max_steps}, got {horizon}")
     arrays = collect(trainer, learner, key, episodes, horizon)
-    return summarise(arrays, trainer.spec, trainer.config.gamma, max_steps)
+    return summarise(arrays, trainer.spec, trainer.config.algorithm.gamma, max_steps)
 
 
 def diagnose_run(run_dir: str, episodes: int = 200, seed_index: int = 0, horizon: int = HORIZON,
@@ -321,18 +321,18 @@ def diagnose_run(run_dir: str, episodes: int = 200, seed_index: int = 0, horizon
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config = rundir.read_config(run_dir)
-    if config.env:
-        raise ValueError(f"diagnosis needs a built-in scenario; {run_dir} trained on the own env {config.env!r}")
-    if config.action_repeat != 1 or config.action_space != "force":
+    if config.task.env:
+        raise ValueError(f"diagnosis needs a built-in scenario; {run_dir} trained on the own env {config.task.env!r}")
+    if config.task.action_repeat != 1 or config.task.action_space != "force":
         raise ValueError(f"diagnosis compares one-step force actions (greedy's, noop's, the policy's) in the critics; "
-                         f"{run_dir} acts with action_repeat={config.action_repeat}, action_space={config.action_space!r}")
-    if not 0 <= seed_index < config.seeds:
-        raise ValueError(f"seed_index must be in [0, {config.seeds}), got {seed_index}")
+                         f"{run_dir} acts with action_repeat={config.task.action_repeat}, action_space={config.task.action_space!r}")
+    if not 0 <= seed_index < config.run.seeds:
+        raise ValueError(f"seed_index must be in [0, {config.run.seeds}), got {seed_index}")
     trainer, learners = load_run_learner(run_dir)
     learner = jax.tree.map(lambda x: jnp.asarray(x[seed_index]), learners)
     env = make_env(trainer.config)
     report = dict(run_dir=os.path.abspath(run_dir), algo=trainer.config.algo_label, scenario=trainer.env_label,
-                  seed_index=seed_index, episodes=episodes, horizon=horizon, gamma=trainer.config.gamma,
+                  seed_index=seed_index, episodes=episodes, horizon=horizon, gamma=trainer.config.algorithm.gamma,
                   max_steps=env.max_steps, occlusion=sorted({s.occlusion for s in env.scenarios}))
     report.update(diagnose(trainer, learner, diagnosis_key(trainer.config, seed_index), episodes, horizon))
     if write:
