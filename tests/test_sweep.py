@@ -209,7 +209,7 @@ def test_a_failing_unit_is_recorded_and_the_others_go_on(tmp_path, monkeypatch, 
         units = json.load(f)["units"]
     bad, good = units["shopping_mall+street/bad-schedule/vmap2"], units["shopping_mall+street/maddpg+uvfa/vmap2"]
     assert bad["state"] == "failed"
-    assert bad["error"] == "ValueError: unknown schedule 'hourly'; valid schedules: per-episode, interval"
+    assert bad["error"] == "ValueError: schedule must be one of per-episode, interval, got 'hourly'"
     assert "Traceback" in bad["traceback"] and "in resolve" in bad["traceback"]
     assert good["state"] == "done" and good["pid"] == os.getpid() and good["xla_flags"] == os.environ.get("XLA_FLAGS", "")
 
