@@ -103,18 +103,19 @@ def test_pair_contact_forces_match_the_general_rule_unbatched_vmapped_and_in_swi
     pos = jax.random.uniform(jax.random.key(0), (3, 5, 15, 2)) * 0.5
     size = jnp.full((15,), 0.06)
     ones = jnp.ones(pos.shape[:-1], bool)
-    ref = physics.contact_forces(pos, jnp.broadcast_to(size, pos.shape[:-1]), ones, ones)
-    np.testing.assert_allclose(physics.pair_contact_forces(pos[0, 0], size), ref[0, 0], rtol=1e-4, atol=1e-6)
-    nested = jax.vmap(jax.vmap(physics.pair_contact_forces, in_axes=(0, None)), in_axes=(0, None))(pos, size)
+    # Each side jitted whole: eager dispatch would compile every primitive of it on its own.
+    ref = jax.jit(physics.contact_forces)(pos, jnp.broadcast_to(size, pos.shape[:-1]), ones, ones)
+    np.testing.assert_allclose(jax.jit(physics.pair_contact_forces)(pos[0, 0], size), ref[0, 0], rtol=1e-4, atol=1e-6)
+    nested = jax.jit(jax.vmap(jax.vmap(physics.pair_contact_forces, in_axes=(0, None)), in_axes=(0, None)))(pos, size)
     np.testing.assert_allclose(nested, ref, rtol=1e-4, atol=1e-6)
     branch = lambda i, p: jax.lax.switch(i, [lambda q: physics.pair_contact_forces(q, size), lambda q: -q], p)
     switched = jax.jit(jax.vmap(branch))(jnp.zeros(5, jnp.int32), pos[0])
     np.testing.assert_allclose(switched, ref[0], rtol=1e-4, atol=1e-6)
     walls = jax.random.uniform(jax.random.key(1), (20, 2))
     solid = jnp.arange(20) < 17
-    cross = jax.vmap(lambda p: physics.pair_contact_forces(p, size, walls, jnp.full(20, 0.05), solid))(pos[0])
+    cross = jax.jit(jax.vmap(lambda p: physics.pair_contact_forces(p, size, walls, jnp.full(20, 0.05), solid)))(pos[0])
     every = jnp.concatenate([pos[0], jnp.broadcast_to(walls, (5, 20, 2))], axis=1)
     every_size = jnp.concatenate([jnp.broadcast_to(size, (5, 15)), jnp.full((5, 20), 0.05)], axis=1)
     collide = jnp.concatenate([jnp.ones((5, 15), bool), jnp.broadcast_to(solid, (5, 20))], axis=1)
-    general = physics.contact_forces(every, every_size, collide, jnp.ones_like(collide))[:, :15]
+    general = jax.jit(physics.contact_forces)(every, every_size, collide, jnp.ones_like(collide))[:, :15]
     np.testing.assert_allclose(nested[0] + cross, general, rtol=1e-4, atol=1e-6)

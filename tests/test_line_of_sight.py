@@ -137,12 +137,12 @@ def test_the_features_of_an_observation_are_those_of_its_state():
     env, state = states()
     p, layout = env.params, observation_layout(env)
     assert layout == ObservationLayout(4, 5, contact=0.1, radius=0.4) and hash(layout) == hash(ObservationLayout(4, 5))
-    obs = observe(p, state)
-    got = np.asarray(layout.pair_features(obs))
+    obs = jax.jit(observe, static_argnums=0)(p, state)  # jitted: eager dispatch compiles every op alone
+    got = np.asarray(jax.jit(layout.pair_features)(obs))
     assert got.shape == (p.num_guards, p.num_visible, len(PAIR_FEATURES))
     nearest = np.argsort(np.linalg.norm(np.asarray(state.bystander_pos - state.vip_pos), axis=-1))[:p.num_visible]
     k = jnp.asarray(np.asarray(state.bystander_pos - state.vip_pos)[nearest])
-    expected = np.stack([np.asarray(pair_features(g, k)) for g in state.guard_pos - state.vip_pos])
+    expected = np.asarray(jax.jit(jax.vmap(pair_features, in_axes=(0, None)))(state.guard_pos - state.vip_pos, k))
     np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(got[..., F["chance"]], np.broadcast_to(threat.attack_chance(
         jnp.linalg.norm(k, axis=-1), contact=p.vip_size + p.bystander_size, radius=p.threat_radius), (4, 5)),
@@ -193,20 +193,20 @@ def test_the_los_critic_and_the_feature_actor_read_the_layout():
     obs = observe(env.params, state)
     critic = LineOfSightCritic(num_agents=4, obs_dim=o, action_dim=2, hidden=(16, 16), layout=layout)
     x = jnp.concatenate([obs.reshape(-1), jnp.zeros(8), jnp.ones(4)])  # with a goal
-    params = critic.init(jax.random.key(0), x)
+    params = jax.jit(critic.init)(jax.random.key(0), x)  # jitted: eager flax dispatches every op
     assert {"pair_0", "pair_1", "bystander_0", "joint_0", "head_0", "output"} <= set(params["params"])
     assert params["params"]["pair_0"]["kernel"].shape == (len(PAIR_FEATURES) + 2, 16)
-    assert critic.apply(params, jnp.stack([x, x, x])).shape == (3, 1)
+    assert jax.jit(critic.apply)(params, jnp.stack([x, x, x])).shape == (3, 1)
     probe = LineOfSightCritic(num_agents=4, obs_dim=o, action_dim=0, hidden=(8,), layout=layout)
-    assert probe.apply(probe.init(jax.random.key(1), obs.reshape(1, -1)), obs.reshape(1, -1)).shape == (1, 1)
+    assert jax.jit(probe.apply)(jax.jit(probe.init)(jax.random.key(1), obs.reshape(1, -1)), obs.reshape(1, -1)).shape == (1, 1)
     with pytest.raises(ValueError, match="LineOfSightCritic needs the built-in observation layout"):
         LineOfSightCritic(num_agents=4, obs_dim=o - 1, action_dim=2, hidden=(8,), layout=layout).init(
             jax.random.key(0), jnp.zeros(4 * (o + 1)))
     actor = FeatureMLP(hidden=(16,), out=2, layout=layout)
-    actor_params = actor.init(jax.random.key(0), jnp.zeros(o))
+    actor_params = jax.jit(actor.init)(jax.random.key(0), jnp.zeros(o))
     assert actor_params["params"]["hidden_0"]["kernel"].shape == (o + 5 * len(PAIR_FEATURES), 16)
-    assert actor.apply(actor_params, obs).shape == (4, 2)
-    assert np.all(np.isfinite(actor.apply(actor_params, jnp.zeros(o))))
+    assert jax.jit(actor.apply)(actor_params, obs).shape == (4, 2)
+    assert np.all(np.isfinite(jax.jit(actor.apply)(actor_params, jnp.zeros(o))))
 
 
 def test_a_spec_without_a_layout_says_what_is_missing():

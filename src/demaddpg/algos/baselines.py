@@ -11,6 +11,8 @@ Shape legend: B minibatch, N agents, O observation, A action, K twins, D critic 
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -42,6 +44,7 @@ def critic_input_dim(spec: AlgoSpec) -> int:
     return spec.central_input_dim if spec.centralised else spec.local_input_dim
 
 
+@functools.partial(jax.jit, static_argnums=0)  # called once per run; eagerly, every op would compile alone
 def init(spec: AlgoSpec, key: jax.Array) -> Learner:
     """Fresh networks (SPEC §2 initialisation): targets are copies, target critics' outputs redrawn."""
     k_actor, k_critic, k_target = jax.random.split(key, 3)

@@ -11,6 +11,8 @@ Shape legend: B minibatch, N agents, O observation, A action, K twins of the glo
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import optax
@@ -45,6 +47,7 @@ class Learner:
     local_critic_opt: optax.OptState
 
 
+@functools.partial(jax.jit, static_argnums=0)  # called once per run; eagerly, every op would compile alone
 def init(spec: AlgoSpec, key: jax.Array) -> Learner:
     """Fresh networks (SPEC §2 initialisation): targets are copies, target critics' outputs redrawn."""
     k_actor, k_global, k_global_target, k_local, k_local_target = jax.random.split(key, 5)

@@ -1,5 +1,6 @@
 """Replay buffers as a frozen dataclass of pure functions (after Flashbax): `init`, `add`,
-`sample`, `update_priorities`.
+`sample`, `update_priorities`, each jitted (inlined inside a jitted caller; called eagerly, they
+compile once instead of op by op).
 
 Storage is a flat ring of `Transition` arrays with leading axis `[C]`. `uniform_replay` samples
 uniformly and returns unit importance weights (its `update_priorities` leaves the state as it
@@ -201,9 +202,9 @@ def set_priorities(state: ReplayState, slots: jax.Array, td_abs: jax.Array, alph
 def uniform_replay(capacity: int, batch_size: int) -> Replay:
     """Uniform sampling with replacement; priorities are ignored."""
     return Replay(
-        init=lambda example: _init(capacity, False, example),
-        add=add,
-        sample=lambda state, key, beta: sample_uniform(state, key, batch_size),
+        init=jax.jit(lambda example: _init(capacity, False, example)),
+        add=jax.jit(add),
+        sample=jax.jit(lambda state, key, beta: sample_uniform(state, key, batch_size)),
         update_priorities=lambda state, slots, td_abs: state,
     )
 
@@ -211,8 +212,8 @@ def uniform_replay(capacity: int, batch_size: int) -> Replay:
 def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, eps: float = 1e-6) -> Replay:
     """Proportional prioritised replay with importance weights."""
     return Replay(
-        init=lambda example: _init(capacity, True, example),
-        add=add,
-        sample=lambda state, key, beta: sample_prioritised(state, key, batch_size, beta),
-        update_priorities=lambda state, slots, td_abs: set_priorities(state, slots, td_abs, alpha, eps),
+        init=jax.jit(lambda example: _init(capacity, True, example)),
+        add=jax.jit(add),
+        sample=jax.jit(lambda state, key, beta: sample_prioritised(state, key, batch_size, beta)),
+        update_priorities=jax.jit(lambda state, slots, td_abs: set_priorities(state, slots, td_abs, alpha, eps)),
     )

@@ -118,6 +118,9 @@ class Env:
     action_repeat: int = 1
     action_space: str = "force"
 
+    # reset and the steps are jitted with the env static (it is hashable), as gymnax's are: called eagerly
+    # they would dispatch, and compile, every primitive on its own; inside a jitted caller they inline.
+
     def __post_init__(self):
         if not isinstance(self.action_repeat, int) or self.action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {self.action_repeat!r}")
@@ -182,6 +185,7 @@ class Env:
 
     # -- reset ---------------------------------------------------------------------------------
 
+    @functools.partial(jax.jit, static_argnums=0)
     def reset(self, key: jax.Array) -> tuple[jax.Array, EnvState]:
         """`(obs: [N, O], state)` of a new episode; multi-scenario envs draw its scenario."""
         if len(self.scenarios) == 1:
@@ -234,6 +238,7 @@ class Env:
 
     # -- step ----------------------------------------------------------------------------------
 
+    @functools.partial(jax.jit, static_argnums=0)
     def step(self, key: jax.Array, state: EnvState, actions: jax.Array):
         """One step: `(obs: [N, O], state, Reward, Done, info)`; `actions: [N, 2]` in [−1, 1].
         With `action_repeat = k`, k scenario steps with the same actions (keys `split(key, k)`),
@@ -279,6 +284,7 @@ class Env:
         branches = [lambda k, s, a, i=i: self._step_scenario(i, k, s, a) for i in range(len(self.scenarios))]
         return jax.lax.switch(jnp.asarray(lookup)[state.scenario_id], branches, key, state, actions)
 
+    @functools.partial(jax.jit, static_argnums=0)
     def step_autoreset(self, key: jax.Array, state: EnvState, actions: jax.Array):
         """`step`, then a fresh episode where this one ended; `info["final_obs"]` keeps the
         observation the step reached (the s' to store), `obs` is the next episode's first."""
@@ -290,10 +296,12 @@ class Env:
         info = dict(info, final_obs=obs)
         return jnp.where(over, reset_obs, obs), next_state, reward, done, info
 
+    @functools.partial(jax.jit, static_argnums=0)
     def batch_reset(self, keys: jax.Array) -> tuple[jax.Array, EnvState]:
         """`reset` over a batch: `keys: [E]` → `(obs: [E, N, O], states)`."""
         return jax.vmap(self.reset)(keys)
 
+    @functools.partial(jax.jit, static_argnums=0)
     def batch_step_autoreset(self, key: jax.Array, states: EnvState, actions: jax.Array):
         """`step_autoreset` over E envs (`actions: [E, N, 2]`), equal to vmapping it, but the
         fresh episodes are drawn only on steps where some env ended (1 step in 25 when
