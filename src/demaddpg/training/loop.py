@@ -2,7 +2,7 @@
 
 `make_trainer(config)` builds the run's pure pieces (`Trainer`: `init`, `run_chunk`,
 `final_eval`) with the JAX collector, or with the host collector for an own PettingZoo env
-(`config.env = "package.module:factory"`, or `env_fn=`). `train(trainer, key)` runs them;
+(`config.task.env = "package.module:factory"`, or `env_fn=`). `train(trainer, key)` runs them;
 `train_run` / `resume_run` do the same inside a SPEC §3 run directory, checkpointing after every
 chunk, so an interrupted run continues where it stopped and ends where an uninterrupted run ends.
 """
