@@ -104,3 +104,10 @@ def test_the_algorithm_spec_holds_the_config_groups_as_they_are():
         spec.replace(gama=0.5)
     assert isinstance(hash(spec), int)  # static for jit
     assert AlgoSpec(AlgorithmOptions(algo="matd3"), 2, 3, 2, 0, 1, 1).twin  # MATD3 is twin without --td3
+
+
+def test_a_sweep_plan_reads_a_unit_no_trainer_accepts_unchecked():
+    bad = json.dumps({"algo": "maddpg", "schedule": "hourly"})
+    with pytest.raises(ValueError, match="schedule must be one of per-episode, interval, got 'hourly'"):
+        config_from_json(bad)
+    assert config_from_json(bad, check=False).schedule.kind == "hourly"  # `sweep --status` shows it as failed

@@ -230,7 +230,7 @@ def test_a_failing_unit_is_recorded_and_the_others_go_on(tmp_path, monkeypatch, 
     main(["sweep", "--status", out])
     status = capsys.readouterr().out
     assert "done 1, running 0, failed 1, interrupted 0, pending 0" in status and "| 1/2" in status
-    assert "failed shopping_mall+street/bad-schedule/vmap2: ValueError: unknown schedule 'hourly'" in status
+    assert "failed shopping_mall+street/bad-schedule/vmap2: ValueError: schedule must be one of per-episode, interval" in status
     assert "to finish or resume: demaddpg sweep --preset broken --out" in status
 
     # A rerun tries the failed unit again and leaves the finished one alone.

@@ -100,10 +100,10 @@ def config_to_json(config: TrainConfig) -> str:
     return json.dumps(dataclasses.asdict(config), indent=2)
 
 
-def config_from_json(text: str | bytes) -> TrainConfig:
-    """The TrainConfig of a config.json, every option checked (ValueError). Reads the grouped form that
-    `config_to_json` writes and the flat one (`{"algo": ..., "actor_lr": ...}`) of the run directories
-    written before the option groups."""
+def config_from_json(text: str | bytes, check: bool = True) -> TrainConfig:
+    """The TrainConfig of a config.json, every option checked unless `check` is False (ValueError). Reads
+    the grouped form that `config_to_json` writes and the flat one (`{"algo": ..., "actor_lr": ...}`) of
+    the run directories written before the option groups."""
     raw = json.loads(text)
     if not isinstance(raw, dict):
         raise ValueError(f"a JSON object of options is expected, got {type(raw).__name__}")
@@ -131,7 +131,8 @@ def config_from_json(text: str | bytes) -> TrainConfig:
     if isinstance(raw.get("hidden"), list):
         raw["hidden"] = tuple(raw["hidden"])
     config = train_config(**raw)
-    check_config(config)
+    if check:
+        check_config(config)
     return config
 
 

@@ -107,8 +107,9 @@ def load_units(out: str) -> tuple[dict, list[Unit]]:
     if plan is None:
         raise ValueError(f"{out} is not a sweep directory: it has no {PLAN}")
     sweep_dir = os.path.abspath(out)
-    # A plan written before `eval_baselines` existed evaluates without the baselines.
-    units = [Unit(u["id"], u["scenario"], u["variant"], rundir.config_from_json(json.dumps(u["config"])),
+    # A plan written before `eval_baselines` existed evaluates without the baselines. A unit's options are
+    # read as planned, unchecked: one that no trainer accepts is recorded as failed, and the plan still loads.
+    units = [Unit(u["id"], u["scenario"], u["variant"], rundir.config_from_json(json.dumps(u["config"]), check=False),
                   os.path.join(sweep_dir, u["path"]), sweep_dir, tuple(u["eval_scenarios"]), u["eval_episodes"],
                   u.get("eval_baselines", False))
              for u in plan["units"]]
