@@ -101,10 +101,14 @@ def config_to_json(config: TrainConfig) -> str:
 
 
 def config_from_json(text: str | bytes, check: bool = True) -> TrainConfig:
-    """The TrainConfig of a config.json, every option checked unless `check` is False (ValueError). Reads
-    the grouped form that `config_to_json` writes and the flat one (`{"algo": ..., "actor_lr": ...}`) of
-    the run directories written before the option groups."""
-    raw = json.loads(text)
+    """The TrainConfig of a config.json's text (`config_from_dict` of its object)."""
+    return config_from_dict(json.loads(text), check)
+
+
+def config_from_dict(raw, check: bool = True) -> TrainConfig:
+    """The TrainConfig of a parsed config.json, every option checked unless `check` is False (ValueError).
+    Reads the grouped form that `config_to_json` writes and the flat one (`{"algo": ..., "actor_lr": ...}`)
+    of the run directories written before the option groups."""
     if not isinstance(raw, dict):
         raise ValueError(f"a JSON object of options is expected, got {type(raw).__name__}")
     if any(isinstance(raw.get(group), dict) for group in GROUPS):  # the flat form's schedule and exploration are strings
@@ -123,14 +127,15 @@ def config_from_json(text: str | bytes, check: bool = True) -> TrainConfig:
                 raise ValueError(f"its group {group!r} has options this version does not know: {unknown} "
                                  "(a run directory of a newer demaddpg?)")
             flat.update({known[name]: value for name, value in fields.items()})
-        raw = flat
-    unknown = sorted(set(raw) - set(OPTIONS))
+    else:
+        flat = dict(raw)
+    unknown = sorted(set(flat) - set(OPTIONS))
     if unknown:
         raise ValueError(f"it has options this version does not know: {unknown} "
                          "(a run directory of an older demaddpg?)")
-    if isinstance(raw.get("hidden"), list):
-        raw["hidden"] = tuple(raw["hidden"])
-    config = train_config(**raw)
+    if isinstance(flat.get("hidden"), list):
+        flat["hidden"] = tuple(flat["hidden"])
+    config = train_config(**flat)
     if check:
         check_config(config)
     return config

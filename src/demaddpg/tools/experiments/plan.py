@@ -109,7 +109,7 @@ def load_units(out: str) -> tuple[dict, list[Unit]]:
     sweep_dir = os.path.abspath(out)
     # A plan written before `eval_baselines` existed evaluates without the baselines. A unit's options are
     # read as planned, unchecked: one that no trainer accepts is recorded as failed, and the plan still loads.
-    units = [Unit(u["id"], u["scenario"], u["variant"], rundir.config_from_json(json.dumps(u["config"]), check=False),
+    units = [Unit(u["id"], u["scenario"], u["variant"], rundir.config_from_dict(u["config"], check=False),
                   os.path.join(sweep_dir, u["path"]), sweep_dir, tuple(u["eval_scenarios"]), u["eval_episodes"],
                   u.get("eval_baselines", False))
              for u in plan["units"]]

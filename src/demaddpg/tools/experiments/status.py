@@ -97,7 +97,7 @@ def sweep_status(out: str) -> tuple[dict, list[UnitStatus]]:
         else:
             state = "pending"
         saved = read_json(os.path.join(unit.run_dir, rundir.CONFIG))
-        config = rundir.config_from_json(json.dumps(saved)) if saved else unit.config
+        config = rundir.config_from_dict(saved) if saved else unit.config
         out_list.append(UnitStatus(unit, state, episodes, config.schedule.episodes, record))
     return plan, out_list
 
