@@ -306,6 +306,20 @@ def test_iqm_and_probability_of_improvement_equal_rliable_called_directly(runs, 
     assert report_of(runs, tmp_path, rliable=True)["rliable"] == section
 
 
+@pytest.mark.slow  # imports rliable and bootstraps
+def test_every_variation_of_x_is_compared_with_the_plain_y_when_y_has_no_row_of_its_options(tmp_path):
+    root = tmp_path / "runs"
+    make_run(root, "de", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    make_run(root, "de_n5", MALL.replace(global_n_step=5), [-3.0, -3.5], [-0.3, -0.5])
+    make_run(root, "maddpg", MADDPG, [-4.5, -3.2, -6.0], [-1.4, -1.5, -1.2])
+    section = report_of(str(root), tmp_path, rliable=True)["rliable"]
+    found = {(e["x"], e["y"]): e["probability"] for e in section["improvement"] if e["table"] == "I"}
+    # P(X > Y) counted by hand over the 2 x 3 seed pairs: (-4, -5) against (-4.5, -3.2, -6) wins 3 of 6;
+    # (-3, -3.5) wins all but -3.5 < -3.2: 5 of 6.
+    assert found == {("de_maddpg+td3+per", "maddpg"): pytest.approx(3 / 6),
+                     ("de_maddpg+td3+per [global_n_step=5]", "maddpg"): pytest.approx(5 / 6)}
+
+
 def test_iqm_is_the_mean_of_the_middle_half():
     from demaddpg.stats import iqm_interval
 

@@ -135,21 +135,45 @@ ALPHA_RUNS = {  # name: (config, [S] global, [S] local): MADDPG at the default �
 }
 
 
+NOOP_EPISODES = ([-5.2, -5.4, -5.0], [-4.0, -4.2, -4.4])
+"""noop's per-seed returns on the episodes of seeds 0, 1, 2 (run seed 0): the same for every run."""
+
+
 def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     root = tmp_path / "runs"
+    paths = {}
     for name, (config, g, l) in ALPHA_RUNS.items():
-        make_run(root, name, config, g, l)
+        paths[name] = make_run(root, name, config, g, l)
+        seeds = len(g)
+        write_baselines(paths[name], "shopping_mall", 1000, {
+            "learned": (g, l), "noop": (NOOP_EPISODES[0][:seeds], NOOP_EPISODES[1][:seeds]),
+            "greedy": ([-4.0] * seeds, [-6.0] * seeds)})
     make_run(root, "landmarks_maddpg", MADDPG.replace(scenario="random_landmarks"), [-1.0] * 3, [-1.0] * 3)
     result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
     (row,) = result["alpha"]  # random_landmarks has MADDPG at one α only: no row
     assert row["task"] == "shopping_mall" and row["default_alpha"] == 0.8
-    assert [(p["label"], p["alpha"]) for p in row["maddpg"]] == [("maddpg", 0.25), ("maddpg", 0.5), ("maddpg", 0.8)]
+    assert [(p["label"], p["experiment"], p["alpha"]) for p in row["maddpg"]] == [
+        ("maddpg", "maddpg [alpha=0.25]", 0.25), ("maddpg", "maddpg [alpha=0.5]", 0.5), ("maddpg", "maddpg", 0.8)]
     for point, name in zip(row["maddpg"], ("maddpg_a025", "maddpg_a05", "maddpg")):
         for metric, values in zip(("global_return", "local_return"), ALPHA_RUNS[name][1:]):
             mean, half = t_interval(values)
             assert point["metrics"][metric]["per_seed"] == values
             assert point["metrics"][metric]["mean"] == pytest.approx(mean)
             assert point["metrics"][metric]["ci95"] == pytest.approx(half)
+    # Paired per seed on the same episodes: α 0.25 and the default are both seeds 0-1 of a 2-seed run;
+    # α 0.5's 3-seed run has other seed keys (split(key(0), 3) is not split(key(0), 2)), so it pairs with neither.
+    a025, a05, default = row["maddpg"]
+    assert default["vs_default"] is None and a05["vs_default"] is None
+    assert a025["vs_default"]["seeds"] == [[0, 2, 0], [0, 2, 1]]
+    difference = np.array([-9.0, -9.5]) - np.array([-7.0, -8.0])
+    mean, half = t_interval(difference)
+    assert a025["vs_default"]["metrics"]["global_return"]["per_seed"] == pytest.approx(difference.tolist())
+    assert a025["vs_default"]["metrics"]["global_return"]["ci95"] == pytest.approx(half)
+    local = np.array([-0.5, -0.7]) - np.array([-1.4, -1.6])
+    assert a025["vs_default"]["metrics"]["local_return"]["mean"] == pytest.approx(local.mean())
+    versus_de = a025["vs_de_maddpg"]["de_maddpg+td3+per"]["metrics"]["global_return"]
+    assert versus_de["per_seed"] == pytest.approx([-9.0 + 4.0, -9.5 + 5.0])
+    assert a05["vs_de_maddpg"] == {"de_maddpg+td3+per": None}
     (de,) = row["de_maddpg"]
     assert de["label"] == "de_maddpg+td3+per" and de["metrics"]["local_return"]["per_seed"] == [-0.3, -0.5]
     out = tmp_path / "out"
@@ -159,13 +183,21 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     section = markdown.split("## The α question")[1].split("\n## ")[0]
     mean, half = t_interval([-8.0, -8.5, -8.2])
     assert f"| maddpg | 0.5 | 3 | {mean:.2f} ± {half:.2f} |" in section
+    assert "(overlaps 0, n=2) |" in section  # -1.75 ± 3.18: the α 0.25 row against the default
     assert "| maddpg | 0.8 (default) | 2 |" in section
     mean, half = t_interval([-0.3, -0.5])
     assert section.count("| de_maddpg+td3+per | — (none) | 2 |") == 1 and f"{mean:.2f} ± {half:.2f}" in section
+    assert "MADDPG − DE-MADDPG, global return, on the same episodes:" in section
     assert "![α on shopping_mall](alpha__shopping_mall.png)" in section and "| ddpg |" not in section  # no α
-    # The tables still show each α as its own column.
+    # α names the experiment, not the task: one shopping_mall column, a row per α, and the pairs of
+    # "Between experiments" include the α runs against the default and against DE-MADDPG.
     table = next(t for t in result["tables"] if t["key"] == "I")
-    assert {"shopping_mall", "shopping_mall [alpha=0.25]", "shopping_mall [alpha=0.5]"} <= set(table["columns"])
+    assert [c for c in table["columns"] if c.startswith("shopping_mall")] == ["shopping_mall"]
+    assert {"maddpg", "maddpg [alpha=0.25]", "maddpg [alpha=0.5]", "ddpg [alpha=0.5]"} <= set(table["rows"])
+    pairs = {frozenset((p["x"], p["y"])) for p in result["paired"]}
+    assert {frozenset(("maddpg", "maddpg [alpha=0.25]")), frozenset(("de_maddpg+td3+per", "maddpg [alpha=0.25]"))} <= pairs
+    # α 0.5 pairs only with the other 3-seed run, ddpg's
+    assert [p for p in pairs if "maddpg [alpha=0.5]" in p] == [frozenset(("maddpg [alpha=0.5]", "ddpg [alpha=0.5]"))]
     # The figure: MADDPG's means with their t half-widths against α, its seeds as dots, DE-MADDPG's band.
     fig = alpha_figure(row)
     ax = fig.axes[0]

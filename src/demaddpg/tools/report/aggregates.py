@@ -10,7 +10,10 @@ from demaddpg.tools.report.tables import Table, layout, md_table
 
 
 def rliable_section(tables: list[Table], pairs: list[tuple[str, str]], reps: int, seed: int) -> dict:
-    """IQM per cell of Tables I–IV and P(X > Y) per scenario, as {"iqm": [...], "improvement": [...]}."""
+    """IQM per cell of Tables I–IV and P(X > Y) per scenario, as {"iqm": [...], "improvement": [...]}.
+
+    A pair (X, Y) of variants compares every row of X (any options: the paper's settings and each
+    variation of them) with Y's row of the same options, or Y's plain row where Y has none with them."""
     iqm, improvement = [], []
     for table in tables[:4]:
         for (row, column), cell in table.cells.items():
@@ -21,7 +24,8 @@ def rliable_section(tables: list[Table], pairs: list[tuple[str, str]], reps: int
                             "iqm": value, "low": low, "high": high})
         for x_variant, y_variant in pairs:
             for row_x, (variant, options) in table.parts.items():
-                row_y = next((r for r, p in table.parts.items() if p == (y_variant, options)), None)
+                row_y = next((r for r, p in table.parts.items() if p == (y_variant, options)),
+                             next((r for r, p in table.parts.items() if p == (y_variant, "")), None))
                 if variant != x_variant or row_y is None:
                     continue
                 for column in table.columns:

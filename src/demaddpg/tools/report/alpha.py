@@ -1,11 +1,12 @@
 """The α question: MADDPG trained with the entangled reward r = α r_g + (1 − α) r_l at several α
 (`TrainConfig.alpha`, the sweep preset `alpha`), beside DE-MADDPG, which learns r_g and r_l with
-separate critics and has no α. From the final evaluation the report's Tables I–II use.
+separate critics and has no α. From the final evaluation the report's Tables I–II use, and, where
+runs played the same evaluation episodes, their per-seed differences (`paired.pair`).
 
 A task's section exists when its MADDPG runs (single-scenario, built-in scenario) cover at least two
 distinct α: a run's α is config.task.alpha, or its scenario's default (`demaddpg.envs.DEFAULTS`) when
-unset. α is an environment option, so the tables show each α as its own column; here the task is
-named without it.
+unset. α does not change the task (every run is evaluated on r_g and r_l apart), so a set α names
+the experiment (`maddpg [alpha=0.25]`) in a task's column, like a training option.
 """
 
 from __future__ import annotations
@@ -13,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from demaddpg.envs import DEFAULTS
-from demaddpg.stats import summary_stats
+from demaddpg.stats import ci_verdict, summary_stats
 from demaddpg.tools.report.config import METRICS
 from demaddpg.tools.report.figures import save_figure, slug
-from demaddpg.tools.report.paired import stat_text
-from demaddpg.tools.report.runs import Group, env_options
+from demaddpg.tools.report.paired import pair, stat_text
+from demaddpg.tools.report.runs import Group
 from demaddpg.tools.report.tables import md_table
 from demaddpg.training.config import TrainConfig
 
@@ -36,38 +37,49 @@ def run_alpha(config: TrainConfig) -> float | None:
     return float(DEFAULTS[config.task.scenario].alpha)
 
 
-def alpha_free_task(config: TrainConfig) -> str:
-    """The task's column name without its `alpha=` option."""
-    options = [o for o in env_options(config) if not o.startswith("alpha=")]
-    return f"{config.scenario_label} [{', '.join(options)}]" if options else config.scenario_label
+def series_label(group: Group) -> str:
+    """The experiment's label without its α: the runs one line of the α figure joins."""
+    options = group.options_without("alpha")
+    return f"{group.variant} [{options}]" if options else group.variant
 
 
-def _stats(groups: list[Group]) -> dict:
-    return {m: summary_stats(np.concatenate([g.final_scores(m) for g in groups])) for m in METRICS}
+def _stats(group: Group) -> dict:
+    return {m: summary_stats(group.final_scores(m)) for m in METRICS}
 
 
 def alpha_rows(groups: list[Group]) -> list[dict]:
-    """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label, alpha,
-    runs, metrics: {metric: summary_stats}}] (one point per label and α, seeds pooled, by label then α),
-    de_maddpg: [{label, runs, metrics}]}. Numbers are the final evaluation's per-seed values."""
+    """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label (the
+    series), experiment, alpha, runs, metrics: {metric: summary_stats}, vs_default: `pair` against the
+    series' default-α experiment (None for that one, or without shared episodes), vs_de_maddpg:
+    {DE-MADDPG experiment: `pair` or None}}] (by series, then α), de_maddpg: [{label, runs, metrics}]}.
+    Numbers are the final evaluation's per-seed values; pairs are from the baselines files."""
     single = [g for g in groups if not g.multi and not g.config.task.env]
     rows = []
-    for task in dict.fromkeys(alpha_free_task(g.config) for g in single):
-        entangled = [g for g in single if g.config.algorithm.algo in ENTANGLED and alpha_free_task(g.config) == task
-                     and run_alpha(g.config) is not None]
+    for task in dict.fromkeys(g.task for g in single):
+        entangled = sorted((g for g in single if g.config.algorithm.algo in ENTANGLED and g.task == task
+                            and run_alpha(g.config) is not None), key=lambda g: (series_label(g), run_alpha(g.config)))
         if len({run_alpha(g.config) for g in entangled}) < 2:
             continue
-        points: dict[tuple[str, float], list[Group]] = {}
+        default_alpha = float(DEFAULTS[entangled[0].config.task.scenario].alpha)
+        disentangled = [g for g in single if g.config.algorithm.algo in DISENTANGLED and g.task == task]
+        defaults = {series_label(g): g for g in entangled if run_alpha(g.config) == default_alpha}
+        maddpg = []
         for g in entangled:
-            points.setdefault((g.label, run_alpha(g.config)), []).append(g)
-        maddpg = [{"label": label, "alpha": alpha, "runs": sum(len(g.runs) for g in members), "metrics": _stats(members)}
-                  for (label, alpha), members in sorted(points.items())]
-        de = [{"label": g.label + (f" [alpha={g.config.task.alpha}]" if g.config.task.alpha is not None else ""),
-               "runs": len(g.runs), "metrics": _stats([g])}
-              for g in single if g.config.algorithm.algo in DISENTANGLED and alpha_free_task(g.config) == task]
-        rows.append({"task": task, "default_alpha": float(DEFAULTS[entangled[0].config.task.scenario].alpha),
-                     "maddpg": maddpg, "de_maddpg": de})
+            default = defaults.get(series_label(g))
+            maddpg.append({"label": series_label(g), "experiment": g.label, "alpha": run_alpha(g.config),
+                           "runs": len(g.runs), "metrics": _stats(g),
+                           "vs_default": pair(g, default) if default is not None and default is not g else None,
+                           "vs_de_maddpg": {d.label: pair(g, d) for d in disentangled}})
+        de = [{"label": g.label, "runs": len(g.runs), "metrics": _stats(g)} for g in disentangled]
+        rows.append({"task": task, "default_alpha": default_alpha, "maddpg": maddpg, "de_maddpg": de})
     return rows
+
+
+def _paired_text(paired: dict | None, metric: str) -> str:
+    if paired is None:
+        return ""
+    stats = paired["metrics"][metric]
+    return f"{stat_text(stats)} ({ci_verdict(stats)}, n={len(paired['seeds'])})"
 
 
 def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> list[str]:
@@ -78,16 +90,24 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
              "MADDPG learns one critic of the entangled reward r = α r_g + (1 − α) r_l; DE-MADDPG learns r_g and r_l "
              "with separate critics and has no α. Final evaluation (as in Tables I–II), mean ± 95% t half-width over "
              "seeds; the figure shows each seed as a dot and every DE-MADDPG experiment as a horizontal band "
-             "(mean ± 95% CI).", ""]
+             "(mean ± 95% CI). *− default α* and the second table are paired per seed on the very same evaluation "
+             "episodes (the baselines files, as in \"Between experiments\"): mean ± 95% t half-width of the "
+             "difference, where that interval lies against 0, and the number of seeds paired.", ""]
     images = dict(figures)
     for row in rows:
         body = [[p["label"], f"{p['alpha']:g}" + (" (default)" if p["alpha"] == row["default_alpha"] else ""),
                  str(len(p["metrics"][METRICS[0]]["per_seed"]))] + [stat_text(p["metrics"][m]) for m in METRICS]
-                for p in row["maddpg"]]
+                + [_paired_text(p["vs_default"], m) for m in METRICS] for p in row["maddpg"]]
         body += [[d["label"], "— (none)", str(len(d["metrics"][METRICS[0]]["per_seed"]))]
-                 + [stat_text(d["metrics"][m]) for m in METRICS] for d in row["de_maddpg"]]
+                 + [stat_text(d["metrics"][m]) for m in METRICS] + [""] * len(METRICS) for d in row["de_maddpg"]]
+        metric_names = [m.replace("_", " ") for m in METRICS]
         lines += [f"**{row['task']}**", ""] + md_table(
-            ["experiment", "α", "seeds"] + [m.replace("_", " ") for m in METRICS], body) + [""]
+            ["experiment", "α", "seeds"] + metric_names + [f"− default α, {m}" for m in metric_names], body) + [""]
+        if row["de_maddpg"]:
+            versus = [[p["label"], f"{p['alpha']:g}"] + [_paired_text(p["vs_de_maddpg"][d["label"]], METRICS[0])
+                                                         for d in row["de_maddpg"]] for p in row["maddpg"]]
+            lines += [f"MADDPG − DE-MADDPG, {metric_names[0]}, on the same episodes:", ""] + md_table(
+                ["MADDPG", "α"] + [f"− {d['label']}" for d in row["de_maddpg"]], versus) + [""]
         if row["task"] in images:
             names = images[row["task"]]
             lines += [f"![α on {row['task']}]({names[0]}) ([svg]({names[1]}))", ""]
@@ -145,5 +165,5 @@ def plot_alpha(rows: list[dict], out_dir: str) -> list[tuple[str, list[str]]]:
     return written
 
 
-__all__ = ["DISENTANGLED", "ENTANGLED", "alpha_figure", "alpha_free_task", "alpha_markdown", "alpha_rows", "plot_alpha",
-           "run_alpha"]
+__all__ = ["DISENTANGLED", "ENTANGLED", "alpha_figure", "alpha_markdown", "alpha_rows", "plot_alpha", "run_alpha",
+           "series_label"]

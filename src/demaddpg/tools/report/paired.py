@@ -79,25 +79,30 @@ def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[st
     return values
 
 
+def pair(x: Group, y: Group) -> dict | None:
+    """x − y per seed where both played the same evaluation episodes: the same seed key and the same
+    noop return on them (noop's return depends on the episodes alone, so a different episode count
+    or evaluation seed shows there). {"seeds": [[seed, seeds, index]], "metrics": {metric:
+    paired_stats}}, or None when they share no episodes."""
+    xs, ys = _per_seed(x, x.config.scenario_label), _per_seed(y, y.config.scenario_label)
+    seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
+    if not seeds:
+        return None
+    return {"seeds": [list(s) for s in seeds],
+            "metrics": {m: paired_stats(as_floats([xs[s][m] for s in seeds]), as_floats([ys[s][m] for s in seeds]))
+                        for m in METRICS}}
+
+
 def paired_rows(groups: list[Group]) -> list[dict]:
-    """Every two experiments on one task, paired per seed where both played the same evaluation
-    episodes: the same seed key and the same noop return on them (noop's return depends on the
-    episodes alone, so a different episode count or evaluation seed shows there). X − Y per seed,
-    mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
+    """Every two single-scenario experiments on one task that share evaluation episodes (`pair`):
+    X − Y per seed, mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
     single = [g for g in groups if not g.multi]
-    values = [_per_seed(g, g.config.scenario_label) for g in single]
     rows = []
-    for i, (x, xs) in enumerate(zip(single, values)):
-        for y, ys in zip(single[i + 1:], values[i + 1:]):
-            if x.task != y.task:
-                continue
-            seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
-            if not seeds:
-                continue
-            rows.append({"x": x.label, "y": y.label, "task": x.task, "seeds": [list(s) for s in seeds],
-                         "metrics": {m: paired_stats(as_floats([xs[s][m] for s in seeds]),
-                                                     as_floats([ys[s][m] for s in seeds]))
-                                     for m in METRICS}})
+    for i, x in enumerate(single):
+        for y in single[i + 1:]:
+            paired = pair(x, y) if x.task == y.task else None
+            if paired is not None:
+                rows.append({"x": x.label, "y": y.label, "task": x.task, **paired})
     return rows
 
 
@@ -121,4 +126,4 @@ def stat_text(stats: dict) -> str:
     return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
 
 
-__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "paired_markdown", "paired_rows"]
+__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "pair", "paired_markdown", "paired_rows", "stat_text"]

@@ -20,8 +20,11 @@ SEED_FIELDS = ("seed", "seeds", "run_root", "progress", "preset")
 """Config fields that do not change the experiment: runs differing only in these are pooled."""
 VARIANT_FIELDS = ("algo", "td3", "per", "uvfa")
 """Config fields named by the row label (`TrainConfig.algo_label`)."""
-ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides")
-"""Environment overrides: they change the task, so they name the column."""
+ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "env_overrides")
+"""Environment overrides: they change the task, so they name the column. `alpha` is not one: it weighs
+only the entangled reward r = α r_g + (1 − α) r_l that MADDPG and DDPG learn, while every run is
+evaluated on r_g and r_l apart, so runs at any α play the same task (and pair on the same episodes);
+a set α names the row, as a training option does."""
 EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(?P<baselines>__baselines)?\.json")
 
 
@@ -125,8 +128,17 @@ class Group:
     """Runs of one experiment (configs equal up to SEED_FIELDS); their seeds are pooled."""
 
     runs: list[Run]
-    options: str = ""
-    """Options that tell this group apart from others sharing its cells ('' when none)."""
+    named: tuple[tuple[str, str], ...] = ()
+    """(option, shown value) of the options that tell this group apart from others sharing its cells."""
+
+    @property
+    def options(self) -> str:
+        """`name=value, ...` of `named` ('' when none)."""
+        return self.options_without()
+
+    def options_without(self, *names: str) -> str:
+        """`named` as `name=value, ...`, leaving out `names`."""
+        return ", ".join(f"{name}={value}" for name, value in self.named if name not in names)
 
     @property
     def config(self) -> TrainConfig:
@@ -195,7 +207,7 @@ def label_options(groups: list[Group]) -> None:
     default = TrainConfig().options()
     for g in groups:
         values = _option_fields(g.config)
-        g.options = ", ".join(f"{name}={_show(values[name])}" for name in varying if values[name] != default[name])
+        g.named = tuple((name, _show(values[name])) for name in varying if values[name] != default[name])
 
 
 def _option_fields(config: TrainConfig) -> dict:
