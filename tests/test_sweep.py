@@ -102,6 +102,34 @@ def test_paper_presets_are_the_papers_grids(tmp_path):
     assert [(u.id, u.config.schedule.episodes) for u in narrow] == [(f"street/ddpg/seed{k}", 500) for k in range(3)]
 
 
+def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp_path):
+    """One command per grid of the paper's empty columns, each cell evaluated on 1 000 episodes per seed
+    beside noop, random and greedy (the report's baselines and between-experiment sections read them)."""
+    expected = {  # preset: its unit ids
+        "scenes-protect-maddpg": {f"{s}/{v}/vmap4" for s in ("pie_in_the_face", "street") for v in ("protect", "maddpg")},
+        "scenes-paper": {f"{s}/{v}/vmap2" for s in ("pie_in_the_face", "street") for v in ("de_maddpg+td3+per", "ddpg")},
+        "alpha": {f"{s}/{v}/vmap2" for s in ("random_landmarks_reference", "shopping_mall")
+                  for v in ("maddpg", "maddpg+alpha0.25", "maddpg+alpha0.5", "maddpg+alpha0.9")},
+        "multi-protect": {f"{'+'.join(SCENARIOS)}/{v}/vmap2" for v in ("protect+uvfa", "de_maddpg+uvfa+td3+per",
+                                                                       "maddpg+uvfa")},
+    }
+    for name, ids in expected.items():
+        units = plan_units(PRESETS[name], str(tmp_path / name), Layout(vmap_seeds=True))
+        assert {u.id for u in units} == ids, name
+        for unit in units:
+            config = resolve(unit.config)
+            assert unit.eval_baselines and unit.eval_episodes == 1000, unit.id
+            assert unit.eval_scenarios == (SCENARIOS if PRESETS[name].multi_scenario else (config.task.scenario,))
+            assert config.schedule.episodes == (10_000 if unit.scenario == "pie_in_the_face" else 20_000)
+            if "protect" in unit.variant:
+                assert (config.de_maddpg.global_n_step, config.de_maddpg.clip_local_targets) == (5, True)
+            if "+alpha" in unit.variant:
+                assert config.task.alpha == float(unit.variant.split("alpha")[1])
+        if name == "alpha":
+            reference = [u for u in units if u.scenario == "random_landmarks_reference"]
+            assert all(resolve(u.config).task.env_overrides == {"layout": "reference"} for u in reference)
+
+
 def test_list_and_bad_input(tmp_path, capsys):
     main(["sweep", "--list"])
     listing = capsys.readouterr().out

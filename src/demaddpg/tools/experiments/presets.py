@@ -203,11 +203,13 @@ PRESETS: dict[str, SweepPreset] = {
                     "(UVFA critics), 8 seeds, 20 000 episodes, evaluated on each scenario", PAPER_MULTI_VARIANTS,
                     SCENARIOS, multi_scenario=True, base=PAPER_BASE),
         SweepPreset("scenes-protect-maddpg", "the protect preset and MADDPG on Pie-in-the-Face and Street, 4 seeds, "
-                    "the paper's budget (Tables I-II's empty columns, issue 19)", (PROTECT, algorithm("maddpg")),
-                    ("pie_in_the_face", "street"), seeds=4, base=PAPER_BASE),
+                    "the paper's budget (Tables I-II's empty columns, issue 19), each cell beside the scripted baselines",
+                    (PROTECT, algorithm("maddpg")), ("pie_in_the_face", "street"), seeds=4, base=PAPER_BASE,
+                    evaluate_baselines=True),
         SweepPreset("scenes-paper", "the paper's DE-MADDPG (TD3+PER) and DDPG on Pie-in-the-Face and Street, 2 seeds, "
-                    "the paper's budget", (algorithm("de_maddpg", td3=True, per=True), algorithm("ddpg")),
-                    ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE),
+                    "the paper's budget, each cell beside the scripted baselines", (algorithm("de_maddpg", td3=True, per=True),
+                                                                      algorithm("ddpg")),
+                    ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE, evaluate_baselines=True),
         SweepPreset("alpha", "the alpha question: MADDPG with the entangled reward's alpha in {default, 0.25, 0.5, "
                     "0.9} on the reference scene and Shopping Mall, 2 seeds, 20 000 episodes, each cell beside the "
                     "scripted baselines (DE-MADDPG, which has no alpha, is the horizontal band)", ALPHA_VARIANTS,
