@@ -20,12 +20,12 @@ CHANGED = dict(seed=3, seeds=2, scenario="street", num_guards=3, algo="maddpg", 
 
 
 def test_every_option_has_one_flat_name_and_lives_in_one_group():
-    assert len(OPTIONS) == 58  # the flat TrainConfig's 58 fields (the keys of a config.json written before the groups)
+    assert len(OPTIONS) == 59  # the 58 keys of a config.json written before the groups, and global_heads
     assert set(GROUPS) == {"run", "task", "algorithm", "de_maddpg", "replay", "schedule", "exploration", "evaluation"}
     assert OPTIONS["schedule"] == ("schedule", "kind") and OPTIONS["exploration"] == ("exploration", "kind")
     assert OPTIONS["actor_lr"] == ("algorithm", "actor_lr") and OPTIONS["global_n_step"] == ("de_maddpg", "global_n_step")
     assert set(group_options("de_maddpg")) == {"global_weight", "critic_balance", "clip_local_targets", "global_critic",
-                                               "global_n_step"}
+                                               "global_heads", "global_n_step"}
 
 
 def test_flat_names_build_and_replace_the_grouped_config():

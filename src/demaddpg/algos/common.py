@@ -21,11 +21,13 @@ import optax
 
 from demaddpg.algos.options import AlgorithmOptions, DEMADDPGOptions
 from demaddpg.algos.networks import (
-    MLP, EntityCritic, FeatureMLP, LineOfSightCritic, Params, actor_apply, critic_apply, init_stacked,
+    MLP, EntityCritic, FeatureMLP, LineOfSightCritic, Params, actor_apply, critic_apply, critic_heads, init_stacked,
 )
 
 GLOBAL_CRITIC_NETWORKS = ("mlp", "entity", "los")
 """de_maddpg's global critic networks: the paper's MLP, `EntityCritic`, `LineOfSightCritic`."""
+GLOBAL_HEADS = ("one", "threat")
+"""What the global critic's heads learn: r_g (the paper), or its two parts −T0 and T0 − T (`Transition.reward_blocked`)."""
 ACTOR_FEATURES = ("none", "los")
 """What the actors read besides their observation: nothing (the paper), or `layout.own_features` (`FeatureMLP`)."""
 
@@ -121,7 +123,7 @@ class AlgoSpec:
     def global_critic_model(self) -> MLP | EntityCritic | LineOfSightCritic:
         """de_maddpg's global critic network (the baselines' centralised critics are `critic_model`)."""
         shape = dict(num_agents=self.num_agents, obs_dim=self.obs_dim, action_dim=self.action_dim,
-                     hidden=self.algorithm.hidden)
+                     hidden=self.algorithm.hidden, out=self.global_heads)
         if self.de_maddpg.global_critic == "entity":
             return EntityCritic(**shape, layout=self._layout("global_critic='entity'"))
         if self.de_maddpg.global_critic == "los":
@@ -129,7 +131,14 @@ class AlgoSpec:
         if self.de_maddpg.global_critic != "mlp":
             raise ValueError(f"unknown global_critic {self.de_maddpg.global_critic!r}; "
                              f"valid: {', '.join(GLOBAL_CRITIC_NETWORKS)}")
-        return self.critic_model
+        return MLP(hidden=self.algorithm.hidden, out=self.global_heads)
+
+    @property
+    def global_heads(self) -> int:
+        """Heads of the global critic: 2 with `global_heads="threat"` (Q of −T0, Q of T0 − T), else 1."""
+        if self.de_maddpg.global_heads not in GLOBAL_HEADS:
+            raise ValueError(f"unknown global_heads {self.de_maddpg.global_heads!r}; valid: {', '.join(GLOBAL_HEADS)}")
+        return 2 if self.de_maddpg.global_heads == "threat" else 1
 
     @property
     def local_input_dim(self) -> int:
@@ -182,11 +191,17 @@ def td_target(reward: jax.Array, terminated: jax.Array, next_q: jax.Array, gamma
 
 
 def global_bootstrap(batch, gamma: float) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(reward [B], bootstrap observation [B, N, O], discount [B]) of the global critic's target
-    y = reward + discount · Q'(s', π'(s')): one-step (discount γ (1 − term)), or the batch's n-step targets."""
+    """(rewards [B, H], bootstrap observation [B, N, O], discount [B]) of the global critic's targets
+    y_h = reward_h + discount · Q'_h(s', π'(s')): one-step (discount γ (1 − term)), or the batch's n-step
+    targets. One head (H = 1): r_g. Two (`batch.reward_blocked` stored): −T0 = r_g − (T0 − T), and T0 − T."""
     if batch.global_n_step is None:
-        return batch.reward_global, batch.next_obs, gamma * (1.0 - batch.terminated)
-    return batch.global_n_step.reward, batch.global_n_step.next_obs, batch.global_n_step.discount
+        reward, blocked = batch.reward_global, batch.reward_blocked
+        next_obs, discount = batch.next_obs, gamma * (1.0 - batch.terminated)
+    else:
+        target = batch.global_n_step
+        reward, blocked, next_obs, discount = target.reward, target.blocked, target.next_obs, target.discount
+    rewards = reward[..., None] if blocked is None else jnp.stack([reward - blocked, blocked], axis=-1)
+    return rewards, next_obs, discount
 
 
 def smooth_target_actions(key: jax.Array, actions: jax.Array, sigma: float, clip: float) -> jax.Array:
@@ -258,9 +273,9 @@ def apply_per_agent(spec: AlgoSpec, critics: Params, inputs: jax.Array) -> jax.A
     return jax.vmap(jax.vmap(apply, in_axes=(0, None)), in_axes=(0, 0))(critics, inputs)
 
 
-def apply_twins(model: MLP | EntityCritic | LineOfSightCritic, critic: Params, inputs: jax.Array) -> jax.Array:
-    """One (twin) critic network on shared inputs. critic: [K], inputs: [..., D] -> q: [K, ...]."""
-    return jax.vmap(lambda p: critic_apply(model, p, inputs))(critic)
+def apply_twin_heads(model: MLP | EntityCritic | LineOfSightCritic, critic: Params, inputs: jax.Array) -> jax.Array:
+    """Every head of one (twin) critic network on shared inputs. critic: [K], inputs: [..., D] -> q: [K, ..., H]."""
+    return jax.vmap(lambda p: critic_heads(model, p, inputs))(critic)
 
 
 def first_twin(critic: Params) -> Params:

@@ -19,7 +19,7 @@ import optax
 from flax import struct
 
 from demaddpg.algos.common import (
-    AlgoSpec, apply_twins, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
+    AlgoSpec, apply_twin_heads, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
     joint_with_own_policy, local_inputs, policy_actions, polyak, stacked_opt_init, stacked_step,
     target_actions, td_target,
 )
@@ -72,17 +72,22 @@ def apply_local(spec: AlgoSpec, local_critics: Params, inputs: jax.Array) -> jax
 
 def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, batch: Transition,
                        weights: jax.Array, key: jax.Array):
-    """IS-weighted MSE of the global (twin) critic -> (loss, |δ| averaged over the twins: [B])."""
-    reward, next_obs, discount = global_bootstrap(batch, spec.algorithm.gamma)
+    """IS-weighted MSE of the global (twin) critic, summed over its heads -> (loss, |δ| of Q_g averaged
+    over the twins: [B]).
+
+    Each head h learns its own part of r_g (`global_bootstrap`), y_h = r_h + discount · Q'_h(s', a')
+    with Q' the target twin whose Q'_g = Σ_h Q'_h is the smaller (TD3's minimum, taken on the sum)."""
+    rewards, next_obs, discount = global_bootstrap(batch, spec.algorithm.gamma)  # [B, H]
     next_a = target_actions(spec, learner.target_actors, next_obs, key)
-    next_q = apply_twins(spec.global_critic_model, learner.target_global_critic,
-                         central_inputs(spec, next_obs, next_a, batch.goal))
-    y = reward + discount * next_q.min(axis=0)  # [B]
-    q = apply_twins(spec.global_critic_model, global_critic,
-                    central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B]
+    next_q = apply_twin_heads(spec.global_critic_model, learner.target_global_critic,
+                              central_inputs(spec, next_obs, next_a, batch.goal))  # [K, B, H]
+    lowest = jnp.argmin(next_q.sum(-1), axis=0)  # [B]
+    y = rewards + discount[:, None] * jnp.take_along_axis(next_q, lowest[None, :, None], axis=0)[0]  # [B, H]
+    q = apply_twin_heads(spec.global_critic_model, global_critic,
+                         central_inputs(spec, batch.obs, batch.actions, batch.goal))  # [K, B, H]
     delta = q - jax.lax.stop_gradient(y)
-    loss = jnp.sum(jnp.mean(weights * delta**2, axis=-1))
-    return loss, jnp.abs(delta).mean(axis=0)
+    loss = jnp.sum(jnp.mean(weights[:, None] * delta**2, axis=-2))
+    return loss, jnp.abs(delta.sum(-1)).mean(axis=0)
 
 
 def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, batch: Transition) -> jax.Array:

@@ -114,6 +114,8 @@ class EntityCritic(nn.Module):
     """The environment's reader of the observation (`envs.ObservationLayout` for the built-in scenarios)."""
     distances: bool = True
     """Give the pair network the three distances of a pair besides its displacements."""
+    out: int = 1
+    """Output heads (two with `--global-heads threat`)."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -149,7 +151,7 @@ class EntityCritic(nn.Module):
         per_bystander = mlp(pooled, "bystander", (width,)).sum(axis=-2)  # [..., H]
         guards = mlp(guard, "guard", (width,)).sum(axis=-2)  # [..., H]
         h = mlp(jnp.concatenate([per_bystander, guards, context], axis=-1), "head", tuple(self.hidden))
-        return nn.Dense(1, kernel_init=init, name="output")(h)
+        return nn.Dense(self.out, kernel_init=init, name="output")(h)
 
 
 class LineOfSightCritic(nn.Module):
@@ -175,6 +177,8 @@ class LineOfSightCritic(nn.Module):
     hidden: Sequence[int]
     layout: ObservationReader
     """The environment's reader of the observation (`envs.ObservationLayout` for the built-in scenarios)."""
+    out: int = 1
+    """Output heads (two with `--global-heads threat`)."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -196,7 +200,7 @@ class LineOfSightCritic(nn.Module):
         per_bystander = mlp(pooled, "bystander", (width, width)).sum(axis=-2)  # [..., H]
         joint = mlp(x, "joint", tuple(self.hidden))  # [..., H]
         h = mlp(jnp.concatenate([per_bystander, joint], axis=-1), "head", (width,))
-        return nn.Dense(1, kernel_init=init, name="output")(h)
+        return nn.Dense(self.out, kernel_init=init, name="output")(h)
 
 
 def actor_apply(model: MLP, params: Params, obs: jax.Array) -> jax.Array:
@@ -204,9 +208,14 @@ def actor_apply(model: MLP, params: Params, obs: jax.Array) -> jax.Array:
     return jnp.tanh(model.apply(params, obs))
 
 
+def critic_heads(model: MLP, params: Params, inputs: jax.Array) -> jax.Array:
+    """The heads of one critic. inputs: [..., D] -> q: [..., H] (H = 1 but for `--global-heads threat`)."""
+    return model.apply(params, inputs)
+
+
 def critic_apply(model: MLP, params: Params, inputs: jax.Array) -> jax.Array:
-    """Q-value of one critic. inputs: [..., D] -> q: [...]."""
-    return model.apply(params, inputs)[..., 0]
+    """Q-value of one critic, the sum of its heads. inputs: [..., D] -> q: [...]."""
+    return critic_heads(model, params, inputs).sum(-1)
 
 
 def first_layer(params: Params) -> tuple[jax.Array, jax.Array]:
@@ -217,12 +226,12 @@ def first_layer(params: Params) -> tuple[jax.Array, jax.Array]:
 
 def critic_from_first_preactivation(params: Params, pre: jax.Array) -> jax.Array:
     """The critic MLP from its first layer's pre-activation on: relu, the other hidden layers, the
-    output. pre: [..., H1] -> q: [...]; `critic_apply(model, params, x)` is this at `pre = x W + b`."""
+    output's heads summed. pre: [..., H1] -> q: [...]; `critic_apply(model, params, x)` is this at `pre = x W + b`."""
     layers = params["params"]
     x = nn.relu(pre)
     for i in range(1, len(layers) - 1):
         x = nn.relu(x @ layers[f"hidden_{i}"]["kernel"] + layers[f"hidden_{i}"]["bias"])
-    return (x @ layers["output"]["kernel"] + layers["output"]["bias"])[..., 0]
+    return (x @ layers["output"]["kernel"] + layers["output"]["bias"]).sum(-1)
 
 
 def init_stacked(model: MLP, key: jax.Array, shape: tuple[int, ...], in_dim: int) -> Params:

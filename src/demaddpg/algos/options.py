@@ -66,5 +66,7 @@ class DEMADDPGOptions:
     """de_maddpg: clip the local critics' TD targets to the returns their rewards allow, [−k/(1−γ), 0] for the built-in local reward ∈ {0, −1} per step summed over k = action_repeat steps (HER's target clipping; the paper: off; built-in scenarios only)."""
     global_critic: Literal["mlp", "entity", "los"] = "mlp"
     """de_maddpg: network of the global critic: mlp (the paper: an MLP on the concatenated observations and actions), entity (a relational network over guard-bystander pairs around the VIP, `networks.EntityCritic`) or los (a network over every guard's line-of-sight features to every visible bystander, pooled over guards and summed over bystanders, beside the paper's MLP, `networks.LineOfSightCritic`); entity and los: built-in scenarios only."""
+    global_heads: Literal["one", "threat"] = "one"
+    """de_maddpg: what the global critic's heads learn: one (the paper: Q_g of r_g) or threat, two heads of the two parts of r_g = −T0 + (T0 − T), the unprotected threat T0 every bystander poses and the threat T0 − T the guards block, each with its own TD target (reward decomposition, as in van Seijen et al.'s Hybrid Reward Architecture), Q_g their sum; the environment's rewards are unchanged, the blocked part is read from its info. Built-in scenarios only, action_repeat 1."""
     global_n_step: int = 1
     """de_maddpg: n of the global critic's n-step TD target, summing r_g over up to n steps within the episode and the segment (the paper: 1; built-in scenarios only)."""

@@ -33,6 +33,8 @@ class NStepTarget:
     """[..., N, O]: the observation m steps on (before any automatic reset)."""
     discount: jax.Array
     """[...]: γ^m, or 0 when the episode terminated within the m steps."""
+    blocked: jax.Array | None = None
+    """[...]: Σ_{k<m} γ^k (T0 − T)_t+k over the same steps (`Transition.reward_blocked`), or None."""
 
 
 @struct.dataclass
@@ -57,23 +59,29 @@ class Transition:
     """[..., G]: one-hot scenario goal (UVFA)."""
     global_n_step: NStepTarget | None = None
     """The global critic's n-step bootstrap, or None for the one-step target (the paper's)."""
+    reward_blocked: jax.Array | None = None
+    """[...]: the threat the guards blocked, T0 − T (unprotected minus residual), so that r_g = −T0 + (T0 − T);
+    stored for `global_heads="threat"` only, else None."""
 
 
 def example_transition(num_agents: int, obs_dim: int, action_dim: int, goal_dim: int,
-                       n_step: bool = False) -> Transition:
-    """An all-zero unbatched transition: the shapes a buffer is allocated for."""
+                       n_step: bool = False, blocked: bool = False) -> Transition:
+    """An all-zero unbatched transition: the shapes a buffer is allocated for (`blocked`: with `reward_blocked`)."""
     n, o, a = num_agents, obs_dim, action_dim
+    zero = jnp.zeros(()) if blocked else None
     return Transition(
         obs=jnp.zeros((n, o)), actions=jnp.zeros((n, a)), reward_global=jnp.zeros(()), reward_local=jnp.zeros((n,)),
         reward_total=jnp.zeros((n,)), next_obs=jnp.zeros((n, o)), terminated=jnp.zeros(()), goal=jnp.zeros((goal_dim,)),
-        global_n_step=NStepTarget(jnp.zeros(()), jnp.zeros((n, o)), jnp.zeros(())) if n_step else None,
+        global_n_step=NStepTarget(jnp.zeros(()), jnp.zeros((n, o)), jnp.zeros(()), zero) if n_step else None,
+        reward_blocked=zero,
     )
 
 
 def n_step_targets(reward: jax.Array, terminated: jax.Array, episode_over: jax.Array, next_obs: jax.Array,
-                   gamma: float, n: int) -> NStepTarget:
-    """n-step bootstraps of one segment's transitions, time-major: reward, terminated, episode_over:
-    [T, E], next_obs: [T, E, N, O] -> NStepTarget with the same leading [T, E].
+                   gamma: float, n: int, blocked: jax.Array | None = None) -> NStepTarget:
+    """n-step bootstraps of one segment's transitions, time-major: reward, terminated, episode_over
+    (and `blocked`, the steps' T0 − T, summed alike when given): [T, E], next_obs: [T, E, N, O] ->
+    NStepTarget with the same leading [T, E].
 
     Transition t sums m = min(n, steps to its episode's end, steps to the segment's end) rewards:
     the segment's later steps are not stored yet when it is, so its last transitions bootstrap sooner.
@@ -81,16 +89,19 @@ def n_step_targets(reward: jax.Array, terminated: jax.Array, episode_over: jax.A
     steps = reward.shape[0]
     later = lambda x, k: jnp.concatenate([x[k:], jnp.zeros((k,) + x.shape[1:], x.dtype)])  # x[t + k], 0 past T
     total = jnp.zeros_like(reward)
+    blocked_total = None if blocked is None else jnp.zeros_like(blocked)
     discount = jnp.ones_like(reward)
     bootstrap = next_obs
     alive = jnp.ones(reward.shape, bool)
     for k in range(n):
         alive = alive & (jnp.arange(steps) + k < steps)[:, None]
         total = total + jnp.where(alive, gamma**k * later(reward, k), 0.0)
+        if blocked is not None:
+            blocked_total = blocked_total + jnp.where(alive, gamma**k * later(blocked, k), 0.0)
         discount = jnp.where(alive, gamma ** (k + 1) * (1.0 - later(terminated, k)), discount)
         bootstrap = jnp.where(alive[..., None, None], later(next_obs, k), bootstrap)
         alive = alive & ~later(episode_over, k)
-    return NStepTarget(total, bootstrap, discount)
+    return NStepTarget(total, bootstrap, discount, blocked_total)
 
 
 @struct.dataclass

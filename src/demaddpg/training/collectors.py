@@ -174,12 +174,13 @@ def jax_trainer(config: TrainConfig) -> Trainer:
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = make_store_and_train(config, plan, spec, replay)
     e = config.schedule.num_envs
+    threat_heads = config.de_maddpg.global_heads == "threat"  # the blocked threat T0 − T is stored beside r_g
 
     def init_seed(seed_key):
         k_init, k_reset = jax.random.split(streams.stream(seed_key, streams.INIT))
         obs, env_state = jax.vmap(env.reset)(jax.random.split(k_reset, e))
         example = example_transition(env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
-                                     n_step=config.de_maddpg.global_n_step > 1)
+                                     n_step=config.de_maddpg.global_n_step > 1, blocked=threat_heads)
         carry = EnvCarry(env_state, obs, jnp.zeros((e,)), jnp.zeros((e,)), jnp.zeros((e, env.num_agents, env.action_dim)))
         return (algo.init(spec, k_init), replay.init(example), streams.stream(seed_key, streams.TRAIN),
                 streams.stream(seed_key, streams.EVAL), carry)
@@ -208,6 +209,7 @@ def jax_trainer(config: TrainConfig) -> Trainer:
                 obs=carry.obs, actions=actions, reward_global=reward.global_, reward_local=reward.local,
                 reward_total=reward.total, next_obs=info["final_obs"],
                 terminated=done.terminated.astype(jnp.float32), goal=goal,
+                reward_blocked=info["total_threat"] - info["residual_threat"] if threat_heads else None,
             )
             ret_g = carry.return_global + reward.global_
             ret_l = carry.return_local + reward.local.sum(-1)
@@ -221,7 +223,7 @@ def jax_trainer(config: TrainConfig) -> Trainer:
         if config.de_maddpg.global_n_step > 1:
             transitions = transitions.replace(global_n_step=n_step_targets(
                 transitions.reward_global, transitions.terminated, ended, transitions.next_obs, config.algorithm.gamma,
-                config.de_maddpg.global_n_step))
+                config.de_maddpg.global_n_step, transitions.reward_blocked))
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)  # time-major [T*E]
         return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum())
 

@@ -289,7 +289,7 @@ OPTION_RULES: dict[str, Rule] = {
     "ou_theta": UNIT, "target_noise": NON_NEGATIVE, "target_noise_clip": NON_NEGATIVE, "schedule": ANY,
     "train_every": COUNT, "global_updates": COUNT, "local_updates": COUNT, "baseline_updates": COUNT,
     "global_interval": COUNT, "local_interval": COUNT, "global_weight": NON_NEGATIVE, "critic_balance": ANY,
-    "clip_local_targets": ANY, "global_critic": ANY, "actor_features": ANY, "global_n_step": COUNT,
+    "clip_local_targets": ANY, "global_critic": ANY, "global_heads": ANY, "actor_features": ANY, "global_n_step": COUNT,
     "policy_delay": COUNT, "per_alpha": NON_NEGATIVE, "per_beta_start": UNIT, "per_beta_episodes": COUNT,
     "per_eps": POSITIVE, "learning_starts": COUNT, "eval_every": COUNT, "eval_episodes": COUNT,
     "final_eval_episodes": COUNT, "num_guards": at_least(1), "num_bystanders": COUNT, "occlusion": ANY,
@@ -332,8 +332,8 @@ def make_env(config: TrainConfig, scenario: str | None = None):
 
 BUILT_IN_ONLY = ("scenarios", "num_guards", "num_bystanders", "occlusion", "alpha", "env_overrides", "uvfa",
                  "action_repeat", "action_space", "guided_fraction", "global_critic", "actor_features",
-                 "clip_local_targets", "global_n_step")
-"""Options that only mean something for the built-in scenarios (their layout, rewards, greedy blocker)."""
+                 "clip_local_targets", "global_n_step", "global_heads")
+"""Options that only mean something for the built-in scenarios (their layout, rewards, threat, greedy blocker)."""
 ALGORITHM_GROUPS = {"de_maddpg": ("de_maddpg",)}
 """Option groups of one algorithm's own -> the algorithms they apply to: set to anything but their defaults,
 they need one of those algorithms."""
@@ -381,6 +381,9 @@ def resolve(config: TrainConfig) -> TrainConfig:
     if changed and task.env:
         raise ValueError(f"{_flags(config, changed)} to the built-in scenarios only (their observation layout, "
                          "rewards and scripted policies), not to an own environment (--env)")
+    if config.de_maddpg.global_heads == "threat" and task.action_repeat != 1:
+        raise ValueError("--global-heads threat needs --action-repeat 1 (the blocked threat is read from the "
+                         "step's info, which action repeat averages)")
     if config.exploration.guided_fraction > 0.0 and task.action_space != "force":
         raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
     if task.env:

@@ -191,6 +191,10 @@ PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),)
 
 PROTECT_LOS = Variant("protect+los", PROTECT.overrides + (("global_critic", "los"), ("actor_features", "los")))
 """protect with the line-of-sight global critic and line-of-sight actor features (issue 20)."""
+PROTECT_HEADS = Variant("protect+heads", PROTECT.overrides + (("global_heads", "threat"),))
+"""protect whose global critic learns the unprotected and the blocked threat as two heads (`--global-heads threat`)."""
+PROTECT_LOS_HEADS = Variant("protect+los+heads", PROTECT_LOS.overrides + (("global_heads", "threat"),))
+"""protect+los with the two threat heads."""
 BLOCKING_BASE = FIDELITY_BASE.replace(episodes=2000)
 """The blocking grid's cells: the fidelity cell at the 2 000 episodes of `results/grid_2000/` (the line-of-sight
 critic costs about ten times the MLP's update, so the paper's 20 000 episodes are a GPU's budget: `--episodes`)."""
@@ -220,9 +224,10 @@ PRESETS: dict[str, SweepPreset] = {
                     "scenario beside the scripted baselines", (PROTECT_UVFA, algorithm("de_maddpg", td3=True, per=True,
                                                                                   uvfa=True), algorithm("maddpg", uvfa=True)),
                     SCENARIOS, multi_scenario=True, seeds=2, base=PAPER_BASE, evaluate_baselines=True),
-        SweepPreset("blocking", "issue 20: protect with the line-of-sight critic and actor features beside protect's "
-                    "MLP on Shopping Mall and random layouts, 4 seeds, 2 000 episodes (the paper's 20 000 with "
-                    "--episodes), each cell beside the scripted baselines", (PROTECT_LOS, PROTECT),
+        SweepPreset("blocking", "issue 20: protect with the line-of-sight critic and actor features, with the two "
+                    "threat heads, and both, beside protect's MLP on Shopping Mall and random layouts, 4 seeds, 2 000 "
+                    "episodes (the paper's 20 000 with --episodes), each cell beside the scripted baselines",
+                    (PROTECT_LOS, PROTECT, PROTECT_HEADS, PROTECT_LOS_HEADS),
                     ("shopping_mall", "random_landmarks"), seeds=4, base=BLOCKING_BASE, evaluate_baselines=True),
         fidelity_preset("fidelity", "do learned guards protect? DE-MADDPG (TD3+PER), MADDPG and DDPG on Shopping Mall, "
                         "Random Landmarks and its reference scene, 2 seeds, 3 000 episodes, each cell evaluated beside "
