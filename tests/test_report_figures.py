@@ -198,20 +198,46 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert {frozenset(("maddpg", "maddpg [alpha=0.25]")), frozenset(("de_maddpg+td3+per", "maddpg [alpha=0.25]"))} <= pairs
     # α 0.5 pairs only with the other 3-seed run, ddpg's
     assert [p for p in pairs if "maddpg [alpha=0.5]" in p] == [frozenset(("maddpg [alpha=0.5]", "ddpg [alpha=0.5]"))]
-    # The figure: MADDPG's means with their t half-widths against α, its seeds as dots, DE-MADDPG's band.
+    # The figure: MADDPG's means against α and its seeds as dots; DE-MADDPG's level and, with 2 seeds, each
+    # seed's level instead of a band (no interval is drawn for 2 or 3 seeds, as in the learning curves).
     fig = alpha_figure(row)
     ax = fig.axes[0]
     (bars,) = ax.containers
     assert np.allclose(bars.lines[0].get_xdata(), [0.25, 0.5, 0.8])
     assert np.allclose(bars.lines[0].get_ydata(), [np.mean(ALPHA_RUNS[n][1]) for n in ("maddpg_a025", "maddpg_a05", "maddpg")])
+    assert np.allclose(np.ptp(np.asarray(bars.lines[2][0].get_segments())[:, :, 1], axis=1), 0.0)  # no error bar
     dots = [line for line in ax.get_lines() if line.get_label() == "_maddpg seeds"]
     assert sorted(v for d in dots for v in d.get_ydata()) == sorted(sum((ALPHA_RUNS[n][1] for n in
                                                                         ("maddpg_a025", "maddpg_a05", "maddpg")), []))
-    (level,) = [line for line in ax.get_lines() if line.get_label() == "de_maddpg+td3+per (no α)"]
+    (level,) = [line for line in ax.get_lines() if line.get_label() == "de_maddpg+td3+per (no α, n=2)"]
     assert np.allclose(level.get_ydata(), -4.5)
-    (band,) = ax.patches  # axhspan: a Rectangle from y to y + height in data coordinates
-    mean, half = t_interval([-4.0, -5.0])
-    assert (band.get_y(), band.get_y() + band.get_height()) == pytest.approx((mean - half, mean + half))
+    seeds = [line for line in ax.get_lines() if line.get_label() == "_de_maddpg+td3+per seed"]
+    assert sorted(line.get_ydata()[0] for line in seeds) == [-5.0, -4.0] and not ax.patches
+    plt.close(fig)
+
+
+def test_the_alpha_figure_draws_bootstrap_intervals_inside_the_returns_range_for_more_seeds():
+    """5 seeds: the 95% bootstrap interval of the mean, which stays between the seeds' extremes (a
+    Student-t interval of these values reaches above 0, where no return lies)."""
+    from demaddpg.stats import summary_stats
+
+    maddpg, de = [-0.01, -0.02, -0.9, -0.015, -0.03], [-0.005, -0.4, -0.01, -0.02, -0.3]
+    row = {"task": "t", "default_alpha": 0.8,
+           "maddpg": [{"label": "maddpg", "experiment": "maddpg", "alpha": 0.8, "runs": 1,
+                       "metrics": {m: summary_stats(maddpg) for m in ("global_return", "local_return")}}],
+           "de_maddpg": [{"label": "de", "runs": 1,
+                          "metrics": {m: summary_stats(de) for m in ("global_return", "local_return")}}]}
+    assert summary_stats(de)["mean"] + summary_stats(de)["ci95"] > 0  # what the figure must not draw
+    fig = alpha_figure(row)
+    ax = fig.axes[0]
+    (band,) = ax.patches
+    low, high = bootstrap_band(np.array(de)[:, None], 2000, 0)
+    assert (band.get_y(), band.get_y() + band.get_height()) == pytest.approx((low[0], high[0]))
+    assert min(de) <= band.get_y() and band.get_y() + band.get_height() <= max(de) < 0
+    (bars,) = ax.containers
+    (segment,) = np.asarray(bars.lines[2][0].get_segments())
+    low, high = bootstrap_band(np.array(maddpg)[:, None], 2000, 0)
+    assert sorted(segment[:, 1]) == pytest.approx([low[0], high[0]]) and max(segment[:, 1]) < 0
     plt.close(fig)
 
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from demaddpg.envs import DEFAULTS
-from demaddpg.stats import ci_verdict, summary_stats
+from demaddpg.stats import bootstrap_band, ci_verdict, summary_stats
 from demaddpg.tools.report.config import METRICS
-from demaddpg.tools.report.figures import save_figure, slug
+from demaddpg.tools.report.figures import BAND_REPS, BAND_SEED, PER_SEED_MAX, legend_below, save_figure, slug
 from demaddpg.tools.report.paired import pair, stat_text
 from demaddpg.tools.report.runs import Group
 from demaddpg.tools.report.tables import md_table
@@ -89,8 +89,9 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
     lines = ["## The α question", "",
              "MADDPG learns one critic of the entangled reward r = α r_g + (1 − α) r_l; DE-MADDPG learns r_g and r_l "
              "with separate critics and has no α. Final evaluation (as in Tables I–II), mean ± 95% t half-width over "
-             "seeds; the figure shows each seed as a dot and every DE-MADDPG experiment as a horizontal band "
-             "(mean ± 95% CI). *− default α* and the second table are paired per seed on the very same evaluation "
+             "seeds; the figure shows MADDPG's seeds as dots and every DE-MADDPG experiment as a horizontal line at its "
+             f"mean, with its seeds as thin lines, and, for more than {PER_SEED_MAX} seeds, the 95% bootstrap CI of the "
+             "mean (bars, bands), which stays inside the returns' range. *− default α* and the second table are paired per seed on the very same evaluation "
              "episodes (the baselines files, as in \"Between experiments\"): mean ± 95% t half-width of the "
              "difference, where that interval lies against 0, and the number of seeds paired.", ""]
     images = dict(figures)
@@ -114,11 +115,25 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
     return lines
 
 
+def _bootstrap_interval(per_seed: list) -> tuple[float, float] | None:
+    """95% bootstrap interval of the mean of more than PER_SEED_MAX seeds (inside their range), else None."""
+    values = np.array([v for v in per_seed if v is not None], np.float64)
+    if values.size <= PER_SEED_MAX:
+        return None
+    low, high = bootstrap_band(values[:, None], BAND_REPS, BAND_SEED)
+    return float(low[0]), float(high[0])
+
+
 def alpha_figure(row: dict):
-    """Two panels (global, local return) against α: MADDPG's mean ± 95% t CI and seeds, DE-MADDPG as bands."""
+    """Two panels (global, local return) against α: MADDPG's mean and seeds, DE-MADDPG as horizontal levels.
+
+    As in the learning curves, an interval is drawn only where it says something and stays inside what the
+    returns allow: each seed is shown (dots for MADDPG, thin lines for DE-MADDPG), and with more than
+    PER_SEED_MAX seeds the 95% bootstrap interval of the mean (an error bar, a band). The tables keep the
+    Student-t intervals."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.0))
     labels = list(dict.fromkeys(p["label"] for p in row["maddpg"]))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, metric in zip(axes, METRICS):
@@ -126,30 +141,40 @@ def alpha_figure(row: dict):
             points = [p for p in row["maddpg"] if p["label"] == label]
             alphas = np.array([p["alpha"] for p in points])
             means = np.array([np.nan if p["metrics"][metric]["mean"] is None else p["metrics"][metric]["mean"] for p in points])
-            halves = np.array([p["metrics"][metric]["ci95"] or 0.0 for p in points])
+            intervals = [_bootstrap_interval(p["metrics"][metric]["per_seed"]) for p in points]
+            below = [0.0 if b is None else m - b[0] for m, b in zip(means, intervals)]
+            above = [0.0 if b is None else b[1] - m for m, b in zip(means, intervals)]
             colour = colours[i % len(colours)]
-            ax.errorbar(alphas, means, yerr=halves, color=colour, marker="o", capsize=4, label=f"{label} (mean ± 95% CI)")
+            ax.errorbar(alphas, means, yerr=[below, above], color=colour, marker="o", capsize=4,
+                        label=f"{label} (mean; bars: 95% bootstrap CI, > {PER_SEED_MAX} seeds)")
             for p in points:
                 seeds = [v for v in p["metrics"][metric]["per_seed"] if v is not None]
                 ax.plot([p["alpha"] + 0.015] * len(seeds), seeds, "o", ms=3, alpha=0.5, color=colour,
-                        label=f"_{label} seeds")  # beside the error bar, not hidden behind its mean
+                        label=f"_{label} seeds")  # beside the mean's marker, not hidden behind it
         for j, d in enumerate(row["de_maddpg"]):
             stats = d["metrics"][metric]
             if stats["mean"] is None:
                 continue
             colour = colours[(len(labels) + j) % len(colours)]
-            ax.axhline(stats["mean"], color=colour, lw=1.5, label=f"{d['label']} (no α)")
-            if stats["ci95"] is not None:
-                ax.axhspan(stats["mean"] - stats["ci95"], stats["mean"] + stats["ci95"], color=colour, alpha=0.15, lw=0)
+            seeds = [v for v in stats["per_seed"] if v is not None]
+            ax.axhline(stats["mean"], color=colour, lw=1.5, label=f"{d['label']} (no α, n={len(seeds)})")
+            interval = _bootstrap_interval(stats["per_seed"])
+            if interval is not None:
+                ax.axhspan(*interval, color=colour, alpha=0.15, lw=0)
+            elif len(seeds) > 1:
+                for v in seeds:
+                    ax.axhline(v, color=colour, lw=0.6, alpha=0.5, ls="-", label=f"_{d['label']} seed")
         ax.axvline(row["default_alpha"], color="0.5", lw=0.8, ls=":", label="_default α")
         ax.set_xlabel("α (weight of the global reward in MADDPG's reward)")
         ax.set_ylabel(f"{metric.replace('_', ' ')} (final evaluation)")
         ax.set_xlim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"{row['task']}: the α question (MADDPG: mean ± 95% t CI, dots: seeds; DE-MADDPG: band = "
-                 f"mean ± 95% t CI; dotted: the scenario's default α = {row['default_alpha']:g})", fontsize=9)
-    fig.tight_layout()
+    fig.suptitle(f"{row['task']}: the α question\ndots and thin lines: seeds; with more than {PER_SEED_MAX} seeds, "
+                 f"the 95% bootstrap CI of the mean; dotted: the scenario's default α = {row['default_alpha']:g}",
+                 fontsize=9)
+    handles = axes[0].get_legend_handles_labels()[0]
+    bottom = legend_below(fig, handles)
+    fig.tight_layout(rect=(0, bottom, 1, 1))
     return fig
 
 
