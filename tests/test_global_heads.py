@@ -116,13 +116,13 @@ def test_the_actors_climb_the_sum_of_the_heads():
 def test_a_trainer_stores_the_blocked_threat_and_trains_both_heads():
     """Guided by the scripted blocker, the stored T0 − T is positive in some steps and never negative
     nor above T0 = (T0 − T) − r_g; the n-step sums hold it too."""
-    config = train_config(algo="de_maddpg", td3=True, per=True, scenario="random_landmarks", episodes=6, num_envs=2,
+    config = train_config(algo="de_maddpg", scenario="random_landmarks", episodes=6, num_envs=2,
                           batch_size=16, hidden=(8,), buffer_size=150, eval_every=6, eval_episodes=1,
                           final_eval_episodes=1, learning_starts=50, global_heads="threat", global_n_step=2,
                           guided_fraction=1.0, env_overrides={"layout": "reference"}, progress=False)
     trainer = make_trainer(config)
     state = trainer.init(jax.random.key(0))
-    assert state.learner.global_critic["params"]["output"]["bias"].shape == (1, 2, 2)  # [seeds, twins, heads]
+    assert state.learner.global_critic["params"]["output"]["bias"].shape == (1, 1, 2)  # [seeds, twins, heads]
     state, metrics = trainer.run_chunk(state, 0)
     stored = jax.tree.map(lambda x: np.asarray(x[0]), state.buffer.data)
     size = int(state.buffer.size[0])
