@@ -37,8 +37,29 @@ def baseline_rows(groups: list[Group]) -> list[dict]:
                     entry[b] = summary_stats(baseline)
                     entry[f"learned - {b}"] = paired_stats(learned, baseline)
                 row["metrics"][metric] = entry
+            threat = _threat_stats(files, ("learned",) + tuple(names))
+            if threat is not None:
+                row["threat"] = threat
             rows.append(row)
     return rows
+
+
+THREATS = ("residual_threat", "unprotected_threat")
+"""Per-step threats of an evaluation file's policies: T (what r_g = −T counts) and T0 (nothing blocked)."""
+
+
+def _threat_stats(files: list[dict], policies: tuple[str, ...]) -> dict | None:
+    """{policy: {"blocked": T0 − T, "unprotected": T0} as `summary_stats` over seeds, "learned - noop T0": paired}
+    where every file holds both threats of every policy (None otherwise): how much of the threat each policy
+    blocks by line of sight, and how far it keeps the walkers off (a T0 below noop's)."""
+    if not all(t in f[p] for f in files for p in policies for t in THREATS):
+        return None
+    seeds = {p: {t: as_floats([v for f in files for v in f[p][t]["per_seed"]]) for t in THREATS} for p in policies}
+    out = {p: {"blocked": summary_stats(v["unprotected_threat"] - v["residual_threat"]),
+               "unprotected": summary_stats(v["unprotected_threat"])} for p, v in seeds.items()}
+    if "noop" in seeds:
+        out["learned - noop T0"] = paired_stats(seeds["learned"]["unprotected_threat"], seeds["noop"]["unprotected_threat"])
+    return out
 
 
 def baselines_markdown(rows: list[dict]) -> list[str]:
@@ -60,6 +81,24 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
                       if b in entry else "" for b in BASELINES]
             body.append(cells)
         lines += [f"**{metric.replace('_', ' ')}** (CI vs 0 in brackets)", ""] + md_table(header, body) + [""]
+    threat_rows = [row for row in rows if "threat" in row]
+    if threat_rows:
+        lines += ["**threat per step**: T0 − T is what the policy blocks by line of sight (residual T against the "
+                  "unprotected T0 of the same states), T0 itself is lower where the guards keep the walkers away; "
+                  "learned − noop T0 is paired per seed (below 0: walkers kept further off than when nobody moves)", ""]
+        policies = ("learned",) + BASELINES
+        header = (["experiment", "task", "seeds"] + [f"{p} T0 − T" for p in policies] + [f"{p} T0" for p in policies]
+                  + ["learned − noop T0"])
+        body = []
+        for row in threat_rows:
+            t = row["threat"]
+            cells = [row["experiment"], row["task"], str(len(t["learned"]["blocked"]["per_seed"]))]
+            cells += [stat_text(t[p]["blocked"]) if p in t else "" for p in policies]
+            cells += [stat_text(t[p]["unprotected"]) if p in t else "" for p in policies]
+            paired = t.get("learned - noop T0")
+            cells.append(f"{stat_text(paired)} ({ci_verdict(paired)})" if paired else "")
+            body.append(cells)
+        lines += md_table(header, body) + [""]
     lines += [f"Note: {row['experiment']} on {row['task']}: {row['runs_without']} run directories have no baselines "
               "file and are left out of this section." for row in rows if row["runs_without"]]
     return lines + [""]
