@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from demaddpg.algos import de_maddpg
 from demaddpg.algos.common import central_inputs, policy_actions
 from demaddpg.algos.networks import critic_apply
 from demaddpg.envs import threat
@@ -277,3 +278,37 @@ def test_baseline_agent_critics(tmp_path):
     q_i = lambda ai: critic_apply(spec.critic_model, critic, central_inputs(spec, obs, a.at[i].set(ai), env.goal(state)))
     assert arrays["q_agent"][e, t, i] == pytest.approx(float(q_i(a[i])), rel=1e-5, abs=1e-6)
     assert arrays["grad_agent"][e, t, i] == pytest.approx(float(jnp.linalg.norm(jax.grad(q_i)(a[i]))), rel=1e-4)
+
+
+def test_the_blocked_head_is_ranked_against_the_true_blocked_threat():
+    """`--global-heads threat`: diagnose also reads Q_g,1's head of T0 − T for the learned, greedy and noop
+    joint actions, beside the true T0 − T one step after each (the same env key)."""
+    from types import SimpleNamespace
+
+    from demaddpg.training.loop import make_trainer
+
+    config = train_config(algo="de_maddpg", scenario="shopping_mall", episodes=8, num_envs=2, batch_size=32,
+                          hidden=(16,), learning_starts=50, buffer_size=150, global_heads="threat", progress=False)
+    trainer = make_trainer(config)
+    spec, env = trainer.spec, make_env(trainer.config)
+    learner = de_maddpg.init(spec, jax.random.key(0))
+    key = jax.random.key(5)
+    arrays = jax.tree.map(np.asarray, collect(SimpleNamespace(spec=spec, config=trainer.config), learner, key, 2))
+    _, step_keys = episode_keys(key, 2, HORIZON)
+    for e, t in ((0, 0), (1, 9)):
+        state = jax.tree.map(lambda x: jnp.asarray(x[e, t]), arrays["states"])
+        obs = jnp.asarray(arrays["obs"][e, t])
+        a = policy_actions(spec, learner.actors, obs)
+        joint = (a, greedy_actions(env.params, state), jnp.zeros_like(a))
+        infos = [env.step(step_keys[e, t], state, b)[4] for b in joint]
+        np.testing.assert_allclose(arrays["blocked_next"][e, t],
+                                   [i["total_threat"] - i["residual_threat"] for i in infos], rtol=1e-5, atol=1e-7)
+        heads = [de_maddpg.state_critics(spec, learner, obs, b, env.goal(state)) for b in joint]
+        np.testing.assert_allclose(arrays["q_blocked"][e, t], [h["global_blocked"] for h in heads], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(arrays["q"][e, t], [h["global"] for h in heads], rtol=1e-5, atol=1e-6)
+    report = summarise(arrays, spec, trainer.config.algorithm.gamma, env.max_steps)
+    T = env.max_steps
+    qb = arrays["q_blocked"][:, :T].reshape(-1, 3)
+    assert report["blocked_head"]["greedy"]["mean_Qb"] == pytest.approx(qb[:, 1].mean(), rel=1e-5)
+    assert report["blocked_head"]["greedy_minus_noop"]["mean_dQ"] == pytest.approx((qb[:, 1] - qb[:, 2]).mean(), rel=1e-4)
+    assert "head of the blocked threat" in format_diagnosis({**report, "episodes": 2})

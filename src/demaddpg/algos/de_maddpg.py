@@ -24,7 +24,8 @@ from demaddpg.algos.common import (
     target_actions, td_target,
 )
 from demaddpg.algos.networks import (
-    Params, critic_apply, critic_from_first_preactivation, first_layer, init_stacked, target_critic_init,
+    Params, critic_apply, critic_from_first_preactivation, critic_heads, first_layer, init_stacked,
+    target_critic_init,
 )
 from demaddpg.algos.replay import Replay, ReplayState, Transition, sample_uniform
 
@@ -109,12 +110,16 @@ CRITIC_REWARDS = {"global": "global", "local": "local"}
 
 def state_critics(spec: AlgoSpec, learner: Learner, obs: jax.Array, actions: jax.Array,
                   goal: jax.Array) -> dict[str, jax.Array]:
-    """The critics at one state and joint action (what `demaddpg diagnose` reads): `global` Q_g,1(s, a) []
-    and `local` Q_l,i(o_i, a_i) [N]. obs: [N, O], actions: [N, A], goal: [G]."""
-    q_global = critic_apply(spec.global_critic_model, first_twin(learner.global_critic),
-                            central_inputs(spec, obs, actions, goal))
+    """The critics at one state and joint action (what `demaddpg diagnose` reads): `global` Q_g,1(s, a) [],
+    `local` Q_l,i(o_i, a_i) [N], and with `global_heads="threat"` also `global_blocked`, Q_g,1's head of the
+    blocked threat T0 − T []. obs: [N, O], actions: [N, A], goal: [G]."""
+    heads = critic_heads(spec.global_critic_model, first_twin(learner.global_critic),
+                         central_inputs(spec, obs, actions, goal))  # [H]
     q_local = apply_local(spec, learner.local_critics, local_inputs(spec, obs[None], actions[None], goal[None]))[:, 0]
-    return {"global": q_global, "local": q_local}
+    critics = {"global": heads.sum(-1), "local": q_local}
+    if spec.global_heads == 2:
+        critics["global_blocked"] = heads[1]
+    return critics
 
 
 def critic_values(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -96,6 +96,11 @@ def team_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: ja
     return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[TEAM_CRITIC]
 
 
+def blocked_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
+    """Q_g,1's head of the blocked threat T0 − T of one state (`--global-heads threat`) -> []."""
+    return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)["global_blocked"]
+
+
 def agent_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
     """The per-agent critic of one state -> [N]: Q_l,i(o_i, a_i) (de_maddpg) or Q_i,1 (baselines)."""
     return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[agent_critic(spec)]
@@ -151,6 +156,7 @@ def collect(trainer, learner, key: jax.Array, episodes: int, horizon: int = HORI
     env = make_env(config)
     p = shared_params(env)  # the greedy policy's and the threat's constants, equal over scenarios
     team = has_team_critic(spec)
+    blocked_head = team and spec.global_heads == 2
     reset_keys, step_keys = episode_keys(key, episodes, horizon)
 
     def episode(reset_key, keys):
@@ -167,9 +173,12 @@ def collect(trainer, learner, key: jax.Array, episodes: int, horizon: int = HORI
             out["grad_agent"] = safe_norm(g_agent)
             if team:
                 others = (greedy_actions(p, state), jnp.zeros_like(a))
-                t_next = [info["residual_threat"]] + [env.step(k, state, b)[4]["residual_threat"] for b in others]
-                out["T_next"] = jnp.stack(t_next)
+                infos = [info] + [env.step(k, state, b)[4] for b in others]
+                out["T_next"] = jnp.stack([i["residual_threat"] for i in infos])
                 out["q"] = jnp.stack([team_q(spec, learner, obs, b, goal) for b in (a,) + others])
+                if blocked_head:
+                    out["blocked_next"] = jnp.stack([i["total_threat"] - i["residual_threat"] for i in infos])
+                    out["q_blocked"] = jnp.stack([blocked_q(spec, learner, obs, b, goal) for b in (a,) + others])
                 g_team = own_action_gradients(lambda b: team_q(spec, learner, obs, b, goal), a)
                 out["grad_team"] = safe_norm(g_team)
                 out["cos"] = _cosine(g_team, g_agent)
@@ -269,6 +278,18 @@ def summarise(arrays: dict, spec: AlgoSpec, gamma: float, max_steps: int) -> dic
                 pearson_dQ_dr=pearson(dq, dr), pearson_dQ_dr_where_differs=pearson(dq[differs], dr[differs]),
                 sign_agreement_where_differs=_mean(np.sign(dq[differs]) == np.sign(dr[differs])))
         res["ranking"] = ranking
+        if "q_blocked" in arrays:  # the blocked threat's own head: does it rank blocking?
+            qb, b_next = cut(arrays["q_blocked"])[live], cut(arrays["blocked_next"])[live]  # [M, 3]
+            blocked = {name: dict(mean_Qb=_mean(qb[:, j]), mean_next_blocked=_mean(b_next[:, j]))
+                       for j, name in enumerate(JOINT_ACTIONS)}
+            for j, name in ((1, "greedy"), (0, "learned")):
+                dq, db = qb[:, j] - qb[:, 2], b_next[:, j] - b_next[:, 2]
+                differs = np.abs(db) > CHANGE_TOL
+                blocked[f"{name}_minus_noop"] = dict(
+                    mean_dQ=_mean(dq), mean_true_db=_mean(db), frac_true_differs=_mean(differs),
+                    pearson_dQ_db=pearson(dq, db), sign_agreement_where_differs=_mean(
+                        np.sign(dq[differs]) == np.sign(db[differs])))
+            res["blocked_head"] = blocked
     else:
         res["ranking"] = None
 
@@ -382,6 +403,15 @@ def format_diagnosis(result: dict) -> str:
                 "sign_agreement_where_differs"]
         out += ["", _table(["difference"] + cols,
                            [[f"{n} − noop"] + [rank[f"{n}_minus_noop"][k] for k in cols] for n in ("greedy", "learned")])]
+
+    blocked = result.get("blocked_head")
+    if blocked is not None:
+        out += ["", "Q_g,1's head of the blocked threat T0 − T (`--global-heads threat`) on the same states:", "",
+                _table(["joint action", "mean Q_b", "mean next-step T0 − T"],
+                       [[n, blocked[n]["mean_Qb"], blocked[n]["mean_next_blocked"]] for n in JOINT_ACTIONS])]
+        cols = ["mean_dQ", "mean_true_db", "frac_true_differs", "pearson_dQ_db", "sign_agreement_where_differs"]
+        out += ["", _table(["difference"] + cols,
+                           [[f"{n} − noop"] + [blocked[f"{n}_minus_noop"][k] for k in cols] for n in ("greedy", "learned")])]
 
     grads = result["gradients"]
     out += ["", "### (c) Action-gradient norms at a = π(s), per guard and state", ""]
