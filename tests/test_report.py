@@ -277,6 +277,24 @@ def test_options_that_split_a_cell_name_the_rows(runs, tmp_path):
                     and g["task"] == "shopping_mall")["runs"]) == 2
 
 
+def test_an_option_every_run_shares_is_named_and_keeps_the_papers_value_away(tmp_path):
+    """A pool of `protect` runs alone: their non-default options are named although no run differs in them,
+    so the row is not taken for the paper's configuration, and the paper's value stays off it; a budget
+    field shared off its default (here 2 000 episodes) is not named."""
+    root = tmp_path / "runs"
+    protect = MALL.replace(global_n_step=5, clip_local_targets=True, episodes=2000)
+    make_run(root, "protect", protect, [-4.0, -5.0], [-0.3, -0.5])
+    make_run(root, "heads", protect.replace(global_heads="threat"), [-4.2, -4.4], [-0.3, -0.5])
+    result = report_of(str(root), tmp_path)
+    (table,) = [t for t in result["tables"] if t["key"] == "I"]
+    assert sorted(table["rows"]) == ["de_maddpg+td3+per [clip_local_targets=True, global_heads=threat, global_n_step=5]",
+                                     "de_maddpg+td3+per [clip_local_targets=True, global_n_step=5]"]
+    assert all(c["paper"] is None for c in table["cells"])
+    plain = report_of(str(root / "protect"), tmp_path / "plain")  # one group: still named
+    assert [t for t in plain["tables"] if t["key"] == "I"][0]["rows"] == [
+        "de_maddpg+td3+per [clip_local_targets=True, global_n_step=5]"]
+
+
 def test_multi_scenario_tables_read_each_scenarios_evaluation(runs, tmp_path):
     result = report_of(runs, tmp_path)
     street = cell(result, "III", "de_maddpg+uvfa+td3+per", "street")
@@ -464,10 +482,12 @@ def test_report_reads_a_real_run_directory(tmp_path, capsys):
         result = json.load(f)
     with open(os.path.join(path, "final_eval.json")) as f:
         final = json.load(f)
-    c = cell(result, "I", "de_maddpg+td3+per", "shopping_mall")
+    (label,) = [t for t in result["tables"] if t["key"] == "I"][0]["rows"]
+    assert label == "de_maddpg+td3+per [batch_size=32, buffer_size=150, hidden=(16), num_envs=2]"  # TINY's options
+    c = cell(result, "I", label, "shopping_mall")
     assert c["values"] == pytest.approx(final["global_return"]["per_seed"])
     assert c["spread"] == pytest.approx(final["global_return"]["ci95"])
-    assert cell(result, "V", "de_maddpg+td3+per", "shopping_mall")["values"] == pytest.approx([final["wall_time"] / 60])
+    assert cell(result, "V", label, "shopping_mall")["values"] == pytest.approx([final["wall_time"] / 60])
     with open(os.path.join(path, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
     curves = group_curves(group_runs([load_run(path)])[0])

@@ -25,6 +25,9 @@ ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "env_overrides")
 only the entangled reward r = α r_g + (1 − α) r_l that MADDPG and DDPG learn, while every run is
 evaluated on r_g and r_l apart, so runs at any α play the same task (and pair on the same episodes);
 a set α names the row, as a training option does."""
+BUDGET_FIELDS = ("episodes", "learning_starts", "eval_every", "eval_episodes", "final_eval_episodes")
+"""Config fields of the budget and the evaluation, not of the algorithm: a label names them only where they
+tell two experiments of one cell apart."""
 EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(?P<baselines>__baselines)?\.json")
 
 
@@ -192,19 +195,25 @@ def group_runs(runs: list[Run]) -> list[Group]:
 
 
 def label_options(groups: list[Group]) -> None:
-    """Set `options` of groups that would share a row and a column otherwise.
+    """Set `options` of groups: the algorithm's options off TrainConfig's defaults, and the fields that tell
+    apart groups that would share a row and a column otherwise.
 
-    Groups of one variant training on one task (single-scenario) or with one environment
-    (multi-scenario) form a bucket; every field that varies inside some bucket is named, on each
-    group whose value differs from TrainConfig's default (so the plain runs keep the plain label).
+    Every option outside the budget (BUDGET_FIELDS) and the task that some group sets off its default is named on
+    each group that sets it, so a label says what was run (`protect`'s settings are named even where
+    every run of the pool has them, and a plain label is the paper's configuration). Groups of one
+    variant training on one task (single-scenario) or with one environment (multi-scenario) form a
+    bucket; a budget field that varies inside some bucket is named too, where it is off its default.
     """
+    default = TrainConfig().options()
     buckets: dict[tuple, list[dict]] = defaultdict(list)
     for g in groups:
         column = tuple(env_options(g.config)) if g.multi else g.task
         buckets[(g.variant, column)].append(_option_fields(g.config))
+    fields = [_option_fields(g.config) for g in groups]
     varying = sorted({name for bucket in buckets.values() if len(bucket) > 1 for name in bucket[0]
-                      if len({repr(d[name]) for d in bucket}) > 1})
-    default = TrainConfig().options()
+                      if len({repr(d[name]) for d in bucket}) > 1}
+                     | {name for d in fields for name in d
+                        if name not in BUDGET_FIELDS + ("scenarios",) and d[name] != default[name]})
     for g in groups:
         values = _option_fields(g.config)
         g.named = tuple((name, _show(values[name])) for name in varying if values[name] != default[name])
@@ -260,6 +269,6 @@ def collect(config: ReportConfig) -> tuple[list[Group], list[str]]:
     return group_runs(finished), notes
 
 
-__all__ = ["ENV_FIELDS", "EVAL_FILE", "Group", "Run", "SEED_FIELDS", "VARIANT_FIELDS", "as_floats", "collect",
+__all__ = ["BUDGET_FIELDS", "ENV_FIELDS", "EVAL_FILE", "Group", "Run", "SEED_FIELDS", "VARIANT_FIELDS", "as_floats", "collect",
            "comparable", "env_options", "evaluate_missing", "find_run_dirs", "group_runs", "label_options",
            "learned_evals", "load_run", "scenario_evals", "task_label"]
