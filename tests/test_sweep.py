@@ -130,6 +130,28 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
             assert all(resolve(u.config).task.env_overrides == {"layout": "reference"} for u in reference)
 
 
+def test_first_seed_adds_seeds_to_a_cell_on_their_own_episodes(tmp_path):
+    """--first-seed 2 --seeds 2: run seeds 2-3, one vmapped unit `seed2x2` (the layout `demaddpg train --seed 2
+    --seeds 2` writes) or one unit per seed, and the rerun command says so."""
+    preset = PRESETS["alpha"]
+    (vmapped,) = plan_units(preset, str(tmp_path), Layout(vmap_seeds=True), seeds=2, first_seed=2,
+                            scenarios=("shopping_mall",), variants=("maddpg+alpha0.9",))
+    assert vmapped.id == "shopping_mall/maddpg+alpha0.9/seed2x2"
+    assert (vmapped.config.run.seed, vmapped.config.run.seeds) == (2, 2) and vmapped.run_dir.endswith("seed2x2")
+    (first,) = plan_units(preset, str(tmp_path), Layout(vmap_seeds=True), seeds=2, scenarios=("shopping_mall",),
+                          variants=("maddpg+alpha0.9",))
+    assert first.id.endswith("/vmap2") and first.config.run.seed == 0  # the default plan is unchanged
+    assert first.config.replace(seed=2) == vmapped.config
+    apart = plan_units(preset, str(tmp_path), WORKERS, seeds=2, first_seed=2, scenarios=("shopping_mall",),
+                       variants=("maddpg",))
+    assert [(u.id.split("/")[-1], u.config.run.seed, u.config.run.seeds) for u in apart] == [("seed2", 2, 1), ("seed3", 3, 1)]
+    command = command_of(preset, "OUT", Layout(vmap_seeds=True), None, 2, ("shopping_mall",), (), first_seed=2)
+    assert "--seeds 2 --first-seed 2" in command
+    assert "--first-seed" not in command_of(preset, "OUT", Layout(vmap_seeds=True), None, 2, (), ())
+    with pytest.raises(ValueError, match="first_seed must be >= 0, got -1"):
+        run_sweep("alpha", str(tmp_path / "bad"), first_seed=-1, layout=Layout(vmap_seeds=True))
+
+
 def test_list_and_bad_input(tmp_path, capsys):
     main(["sweep", "--list"])
     listing = capsys.readouterr().out

@@ -41,10 +41,12 @@ class SweepSummary:
 def run_sweep(preset: SweepPreset | str, out: str, *, episodes: int | None = None, seeds: int | None = None,
               scenarios: tuple[str, ...] = (), variants: tuple[str, ...] = (), backend: str = "local",
               address: str | None = None, layout: Layout | None = None, cpus_per_unit: float = 1.0,
-              gpus_per_unit: float = 0.0, max_chunks: int | None = None, progress: bool = True) -> SweepSummary:
+              gpus_per_unit: float = 0.0, max_chunks: int | None = None, progress: bool = True,
+              first_seed: int = 0) -> SweepSummary:
     """Run (or finish) the sweep of `preset` in `out`: every unit not done yet, each through `run_unit`.
 
-    `episodes`, `seeds`, `scenarios` and `variants` narrow or change the preset's grid; `layout`
+    `episodes`, `seeds` (from run seed `first_seed` on), `scenarios` and `variants` narrow or change the
+    preset's grid; `layout`
     (default `default_layout()`) spreads seeds over units; `backend` is `local` (in this process
     for vmapped seeds, else a pool of `layout.workers` spawned processes) or `ray` (one task per
     unit, `cpus_per_unit` / `gpus_per_unit` each, on the cluster at `address` or a new local one);
@@ -58,10 +60,10 @@ def run_sweep(preset: SweepPreset | str, out: str, *, episodes: int | None = Non
         raise ValueError(f"unknown backend {backend!r}; valid backends: local, ray")
     if address is not None and backend != "ray":
         raise ValueError("--address is the address of a Ray cluster: it needs --backend ray")
-    check_request(preset, episodes, seeds, tuple(scenarios), tuple(variants), layout, max_chunks)
-    units = plan_units(preset, out, layout, seeds, episodes, tuple(scenarios), tuple(variants))
+    check_request(preset, episodes, seeds, tuple(scenarios), tuple(variants), layout, max_chunks, first_seed)
+    units = plan_units(preset, out, layout, seeds, episodes, tuple(scenarios), tuple(variants), first_seed)
     write_or_check_plan(out, preset, layout, units,
-                        command_of(preset, out, layout, episodes, seeds, tuple(scenarios), tuple(variants)))
+                        command_of(preset, out, layout, episodes, seeds, tuple(scenarios), tuple(variants), first_seed))
     todo = [u for u in units if not unit_done(u)]
     summary = SweepSummary(units, {}, [u.id for u in units if u not in todo])
     where = f"Ray ({address or 'local instance'})" if backend == "ray" else (
@@ -131,7 +133,7 @@ def sweep_main(options: SweepOptions) -> int:
                             scenarios=options.scenarios, variants=options.variants, backend=options.backend,
                             address=options.address, layout=options.layout(), cpus_per_unit=options.cpus_per_unit,
                             gpus_per_unit=options.gpus_per_unit, max_chunks=options.max_chunks,
-                            progress=options.progress)
+                            progress=options.progress, first_seed=options.first_seed)
     except KeyboardInterrupt:
         print(f"interrupted; `demaddpg sweep --status {options.out}` shows where it stopped, and the same command "
               "resumes it")

@@ -31,6 +31,8 @@ class SweepOptions:
     """Training episodes per seed of every cell (default: the preset's)."""
     seeds: int | None = None
     """Seeds per cell (default: the preset's)."""
+    first_seed: int = 0
+    """Run seed of each cell's first seed: the cell trains seeds first_seed .. first_seed + seeds − 1 (e.g. --first-seed 2 --seeds 2 adds two seeds, on their own evaluation episodes, to a cell of seeds 0-1; a vmapped cell's directory is then seed2x2 instead of vmap2)."""
     scenarios: tuple[str, ...] = ()
     """Scenarios instead of the preset's (for a multi-scenario preset: the mix trained on and evaluated on)."""
     variants: tuple[str, ...] = ()

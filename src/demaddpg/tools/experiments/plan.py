@@ -27,7 +27,7 @@ def get_preset(preset: SweepPreset | str) -> SweepPreset:
 
 
 def check_request(preset: SweepPreset, episodes: int | None, seeds: int | None, scenarios: tuple[str, ...],
-                  variants: tuple[str, ...], layout: Layout, max_chunks: int | None) -> None:
+                  variants: tuple[str, ...], layout: Layout, max_chunks: int | None, first_seed: int = 0) -> None:
     """ValueError, naming the valid choices, for options no unit could run with."""
     valid = SCENARIOS + tuple(scene.name for scene in preset.scenes)
     for name in scenarios:
@@ -41,11 +41,15 @@ def check_request(preset: SweepPreset, episodes: int | None, seeds: int | None, 
                          ("max_chunks", max_chunks)):
         if value is not None and value < 1:
             raise ValueError(f"{label} must be >= 1, got {value}")
+    if first_seed < 0:
+        raise ValueError(f"first_seed must be >= 0, got {first_seed}")
 
 
 def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None = None, episodes: int | None = None,
-               scenarios: tuple[str, ...] = (), variants: tuple[str, ...] = ()) -> list[Unit]:
-    """The sweep's units, cell by cell (scenario-major, variants in the preset's order), seeds within a cell."""
+               scenarios: tuple[str, ...] = (), variants: tuple[str, ...] = (), first_seed: int = 0) -> list[Unit]:
+    """The sweep's units, cell by cell (scenario-major, variants in the preset's order), seeds within a cell:
+    run seeds first_seed .. first_seed + seeds − 1, one unit each (`seed<k>`) or all vmapped in one (`vmap<S>`,
+    or `seed<first>x<S>` from a first seed other than 0)."""
     seeds = preset.seeds if seeds is None else seeds
     if episodes is not None:
         preset = dataclasses.replace(preset, episodes=episodes)
@@ -58,8 +62,9 @@ def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None 
             config = preset.cell_config(scenario, variant)
             evals = tuple(scenario.split("+")) if preset.multi_scenario else \
                 (config.task.scenario,) if preset.evaluate_baselines else ()
-            groups = ([(f"vmap{seeds}", {"seed": 0, "seeds": seeds})] if layout.vmap_seeds
-                      else [(f"seed{k}", {"seed": k, "seeds": 1}) for k in range(seeds)])
+            vmapped = f"vmap{seeds}" if first_seed == 0 else f"seed{first_seed}x{seeds}"
+            groups = ([(vmapped, {"seed": first_seed, "seeds": seeds})] if layout.vmap_seeds
+                      else [(f"seed{k}", {"seed": k, "seeds": 1}) for k in range(first_seed, first_seed + seeds)])
             for group, seeding in groups:
                 unit_id = f"{scenario}/{variant.name}/{group}"
                 units.append(Unit(unit_id, scenario, variant.name, config.replace(**seeding),
@@ -69,11 +74,11 @@ def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None 
 
 
 def command_of(preset: SweepPreset, out: str, layout: Layout, episodes: int | None, seeds: int | None,
-               scenarios: tuple[str, ...], variants: tuple[str, ...]) -> str:
+               scenarios: tuple[str, ...], variants: tuple[str, ...], first_seed: int = 0) -> str:
     """The command line that reruns (finishes) this sweep."""
     where = {"vmap_seeds": True} if layout.vmap_seeds else {"workers": layout.worker_count()}
-    options = SweepOptions(preset=preset.name, out=out, episodes=episodes, seeds=seeds, scenarios=tuple(scenarios),
-                           variants=tuple(variants), **where)
+    options = SweepOptions(preset=preset.name, out=out, episodes=episodes, seeds=seeds, first_seed=first_seed,
+                           scenarios=tuple(scenarios), variants=tuple(variants), **where)
     return command_line("demaddpg sweep", options, SweepOptions())
 
 
