@@ -159,6 +159,7 @@ def test_evaluate_policy_matches_a_python_loop():
         key_reset, key_steps = jax.random.split(episode_key)
         obs, state = env.reset(key_reset)
         g = loc = res = unp = 0.0
+        start = float(np.linalg.norm(np.asarray(state.vip_pos) - np.asarray(state.vip_goal)))
         for step_key in jax.random.split(key_steps, env.max_steps):
             key_act, key_env = jax.random.split(step_key)
             obs, state, reward, done, info = step(key_env, state, act(key_act, state, obs))
@@ -171,5 +172,8 @@ def test_evaluate_policy_matches_a_python_loop():
         np.testing.assert_allclose(float(stats.local_return[e]), loc, atol=1e-4)
         np.testing.assert_allclose(float(stats.residual_threat[e]), res, atol=1e-5)
         np.testing.assert_allclose(float(stats.unprotected_threat[e]), unp, atol=1e-5)
+        end = float(np.linalg.norm(np.asarray(state.vip_pos) - np.asarray(state.vip_goal)))
+        np.testing.assert_allclose(float(stats.vip_progress[e]), (start - end) / start, rtol=1e-5, atol=1e-6)
+        assert 0.0 < float(stats.vip_progress[e]) < 1.0  # the VIP walks toward its goal, 1.8 away, for 25 steps
     with pytest.raises(ValueError, match="num_episodes"):
         evaluate_policy(env, policy, key, 0)

@@ -149,9 +149,9 @@ def test_a_pool_of_links_to_run_directories_reports_like_the_runs_themselves(run
 
 
 def write_baselines(path: str, scenario: str, episodes: int, policies: dict) -> None:
-    """An evaluate --baselines file: policy -> ([S] global, [S] local[, [S] residual T, [S] unprotected T0])
-    on the same episodes."""
-    names = ("global_return", "local_return", "residual_threat", "unprotected_threat")
+    """An evaluate --baselines file: policy -> ([S] global, [S] local[, [S] residual T, [S] unprotected T0[,
+    [S] VIP progress]]) on the same episodes."""
+    names = ("global_return", "local_return", "residual_threat", "unprotected_threat", "vip_progress")
     result = {"policies": {name: {m: stats_of(v) for m, v in zip(names, values)} for name, values in policies.items()}}
     with open(os.path.join(path, f"eval__{scenario}__{episodes}__baselines.json"), "w") as f:
         json.dump(result, f)
@@ -193,9 +193,9 @@ def test_the_blocked_and_the_unprotected_threat_of_each_policy_are_tabled(tmp_pa
     root = tmp_path / "runs"
     run = make_run(root, "de", MALL, [-4.0, -5.0], [-0.3, -0.5])
     write_baselines(run, "shopping_mall", 1000, {
-        "learned": ([-4.0, -5.0], [-0.3, -0.5], [0.050, 0.052], [0.050, 0.053]),
-        "noop": ([-5.2, -5.4], [-4.0, -4.0], [0.046, 0.049], [0.046, 0.049]),
-        "greedy": ([-4.3, -4.3], [-6.0, -6.0], [0.041, 0.044], [0.046, 0.050])})
+        "learned": ([-4.0, -5.0], [-0.3, -0.5], [0.050, 0.052], [0.050, 0.053], [0.05, -0.01]),
+        "noop": ([-5.2, -5.4], [-4.0, -4.0], [0.046, 0.049], [0.046, 0.049], [0.6, 0.7]),
+        "greedy": ([-4.3, -4.3], [-6.0, -6.0], [0.041, 0.044], [0.046, 0.050], [0.5, 0.7])})
     no_threats = make_run(root, "maddpg", MADDPG.replace(seeds=2), [-4.5, -4.8], [-2.0, -1.0])
     write_baselines(no_threats, "shopping_mall", 1000, {"learned": ([-4.5, -4.8], [-2.0, -1.0]),
                                                        "noop": ([-5.2, -5.4], [-4.0, -4.0])})
@@ -211,6 +211,8 @@ def test_the_blocked_and_the_unprotected_threat_of_each_policy_are_tabled(tmp_pa
     section = open(tmp_path / "out" / "report.md").read().split("**threat per step**")[1].split("\n## ")[0]
     assert "| de_maddpg+td3+per | shopping_mall | 2 |" in section and "| maddpg |" not in section
     assert "(above)" in section  # +0.004 in both seeds: walkers nearer than when nobody moves
+    assert threat["learned"]["vip_progress"]["mean"] == pytest.approx(0.02) and "VIP progress" in section
+    assert "vip_progress" in threat["noop"] and threat["greedy"]["vip_progress"]["per_seed"] == [0.5, 0.7]
 
 
 def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_episodes(tmp_path):

@@ -170,7 +170,7 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out["policies"]) == {"learned", "noop", "random", "greedy"}
     for name in ("noop", "random", "greedy"):
-        for metric in ("global_return", "local_return", "residual_threat", "unprotected_threat"):
+        for metric in ("global_return", "local_return", "residual_threat", "unprotected_threat", "vip_progress"):
             learned = np.array(out["policies"]["learned"][metric]["per_seed"])
             other = np.array(out["policies"][name][metric]["per_seed"])
             diff = learned - other  # same episodes: per-seed paired differences

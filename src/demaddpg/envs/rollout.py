@@ -22,6 +22,7 @@ class EpisodeStats(NamedTuple):
     residual_threat: jax.Array  # mean over steps of T
     unprotected_threat: jax.Array  # mean over steps of T0 (nothing blocked)
     guards_in_band: jax.Array  # mean over steps of the fraction of guards in the reward band
+    vip_progress: jax.Array  # (d_0 − d_end) / d_0 of the VIP's distance d to its goal: 1 there, below 0 pushed back
 
 
 def episode(env: Env, policy: Policy, key: jax.Array):
@@ -51,16 +52,20 @@ def episode_stats(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -
     are not counted."""
 
     def stats(episode_key):
-        _, rewards, infos, dones = episode(env, policy, episode_key)
+        states, rewards, infos, dones = episode(env, policy, episode_key)
         ended_before = jnp.cumsum(dones.terminated) - dones.terminated  # terminations before step t
         alive = (ended_before == 0).astype(jnp.float32)
         steps = jnp.sum(alive)
+        # The rewards never ask the VIP to get anywhere; this says whether the guards escort it or hold it back.
+        to_goal = jnp.linalg.norm(states.vip_pos - states.vip_goal, axis=-1)  # [T + 1]: the reset state, then each step's
+        last = to_goal[steps.astype(jnp.int32)]  # after the last counted step
         return EpisodeStats(
             global_return=jnp.sum(alive * rewards.global_),
             local_return=jnp.sum(alive[:, None] * rewards.local),
             residual_threat=jnp.sum(alive * infos["residual_threat"]) / steps,
             unprotected_threat=jnp.sum(alive * infos["total_threat"]) / steps,
             guards_in_band=jnp.sum(alive * infos["guards_in_band"]) / steps,
+            vip_progress=(to_goal[0] - last) / to_goal[0],
         )
 
     return jax.vmap(stats)(jax.random.split(key, num_episodes))

@@ -46,8 +46,9 @@ def _scripted_episodes(env, policy, keys, episodes: int):
     return jax.vmap(lambda k: episode_stats(env, policy, k, episodes))(keys)
 
 
-BUILT_IN_METRICS = EVAL_METRICS + ("unprotected_threat",)
-"""What `evaluate` reports on the built-in scenarios (own envs: EVAL_METRICS)."""
+BUILT_IN_METRICS = EVAL_METRICS + ("unprotected_threat", "vip_progress")
+"""What `evaluate` reports on the built-in scenarios (own envs: EVAL_METRICS); `vip_progress` is no reward: the
+share of the VIP's way to its goal it covered, which tells escorting guards from guards that hold it back."""
 
 
 def _policy_summary(per_episode) -> dict:

@@ -59,6 +59,9 @@ def _threat_stats(files: list[dict], policies: tuple[str, ...]) -> dict | None:
                "unprotected": summary_stats(v["unprotected_threat"])} for p, v in seeds.items()}
     if "noop" in seeds:
         out["learned - noop T0"] = paired_stats(seeds["learned"]["unprotected_threat"], seeds["noop"]["unprotected_threat"])
+    if all("vip_progress" in f[p] for f in files for p in policies):  # evaluation files written since it exists
+        for p in policies:
+            out[p]["vip_progress"] = summary_stats(as_floats([v for f in files for v in f[p]["vip_progress"]["per_seed"]]))
     return out
 
 
@@ -85,10 +88,13 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     if threat_rows:
         lines += ["**threat per step**: T0 − T is what the policy blocks by line of sight (residual T against the "
                   "unprotected T0 of the same states), T0 itself is lower where the guards keep the walkers away; "
-                  "learned − noop T0 is paired per seed (below 0: walkers kept further off than when nobody moves)", ""]
+                  "learned − noop T0 is paired per seed (below 0: walkers kept further off than when nobody moves); "
+                  "VIP progress, where the files have it, is the share of its way to its goal the VIP covered (no "
+                  "reward asks for it: near 0 or below, the guards held it back)", ""]
         policies = ("learned",) + BASELINES
+        progress = any("vip_progress" in row["threat"]["learned"] for row in threat_rows)
         header = (["experiment", "task", "seeds"] + [f"{p} T0 − T" for p in policies] + [f"{p} T0" for p in policies]
-                  + ["learned − noop T0"])
+                  + ["learned − noop T0"] + ([f"{p} VIP progress" for p in policies] if progress else []))
         body = []
         for row in threat_rows:
             t = row["threat"]
@@ -97,6 +103,8 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
             cells += [stat_text(t[p]["unprotected"]) if p in t else "" for p in policies]
             paired = t.get("learned - noop T0")
             cells.append(f"{stat_text(paired)} ({ci_verdict(paired)})" if paired else "")
+            if progress:
+                cells += [stat_text(t[p]["vip_progress"]) if "vip_progress" in t.get(p, {}) else "" for p in policies]
             body.append(cells)
         lines += md_table(header, body) + [""]
     lines += [f"Note: {row['experiment']} on {row['task']}: {row['runs_without']} run directories have no baselines "
