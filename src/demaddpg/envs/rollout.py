@@ -65,7 +65,7 @@ def episode_stats(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -
             residual_threat=jnp.sum(alive * infos["residual_threat"]) / steps,
             unprotected_threat=jnp.sum(alive * infos["total_threat"]) / steps,
             guards_in_band=jnp.sum(alive * infos["guards_in_band"]) / steps,
-            vip_progress=(to_goal[0] - last) / to_goal[0],
+            vip_progress=jnp.where(to_goal[0] > 0, (to_goal[0] - last) / jnp.maximum(to_goal[0], 1e-12), 0.0),
         )
 
     return jax.vmap(stats)(jax.random.split(key, num_episodes))
