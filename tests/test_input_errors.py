@@ -36,7 +36,7 @@ TINY = train_config(
 # Every field: a wrong type, and where the field has a range, a value outside it
 
 NO_RANGE_TRAIN = {"td3", "per", "uvfa", "exploration", "action_space", "schedule", "critic_balance",
-                  "clip_local_targets", "global_critic", "actor_features", "occlusion", "progress", "env",
+                  "clip_local_targets", "global_critic", "global_heads", "actor_features", "occlusion", "progress", "env",
                   "env_overrides"}
 """Fields whose type is all there is to check (flags, choices, the own-env path checked where imported)."""
 OUT_OF_RANGE_TRAIN = {
