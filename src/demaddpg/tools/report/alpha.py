@@ -91,9 +91,10 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
              "with separate critics and has no α. Final evaluation (as in Tables I–II), mean ± 95% t half-width over "
              "seeds; the figure shows MADDPG's seeds as dots and every DE-MADDPG experiment as a horizontal line at its "
              f"mean, with its seeds as thin lines, and, for more than {PER_SEED_MAX} seeds, the 95% bootstrap CI of the "
-             "mean (bars, bands), which stays inside the returns' range. *− default α* and the second table are paired per seed on the very same evaluation "
-             "episodes (the baselines files, as in \"Between experiments\"): mean ± 95% t half-width of the "
-             "difference, where that interval lies against 0, and the number of seeds paired.", ""]
+             "mean (bars, bands), which stays inside the returns' range. *− default α* and the second table are "
+             "paired per seed on the very same evaluation episodes (the baselines files, as in \"Between "
+             "experiments\"): mean ± 95% t half-width of the difference, where that interval lies against 0, and "
+             "the number of seeds paired.", ""]
     images = dict(figures)
     for row in rows:
         body = [[p["label"], f"{p['alpha']:g}" + (" (default)" if p["alpha"] == row["default_alpha"] else ""),

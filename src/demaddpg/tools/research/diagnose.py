@@ -96,11 +96,6 @@ def team_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: ja
     return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[TEAM_CRITIC]
 
 
-def blocked_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
-    """Q_g,1's head of the blocked threat T0 − T of one state (`--global-heads threat`) -> []."""
-    return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)["global_blocked"]
-
-
 def agent_q(spec: AlgoSpec, learner, obs: jax.Array, actions: jax.Array, goal: jax.Array) -> jax.Array:
     """The per-agent critic of one state -> [N]: Q_l,i(o_i, a_i) (de_maddpg) or Q_i,1 (baselines)."""
     return algorithm(spec.algorithm.algo).state_critics(spec, learner, obs, actions, goal)[agent_critic(spec)]
@@ -175,10 +170,12 @@ def collect(trainer, learner, key: jax.Array, episodes: int, horizon: int = HORI
                 others = (greedy_actions(p, state), jnp.zeros_like(a))
                 infos = [info] + [env.step(k, state, b)[4] for b in others]
                 out["T_next"] = jnp.stack([i["residual_threat"] for i in infos])
-                out["q"] = jnp.stack([team_q(spec, learner, obs, b, goal) for b in (a,) + others])
-                if blocked_head:
+                state_critics = algorithm(spec.algorithm.algo).state_critics
+                critics = [state_critics(spec, learner, obs, b, goal) for b in (a,) + others]
+                out["q"] = jnp.stack([c[TEAM_CRITIC] for c in critics])
+                if blocked_head:  # `global_blocked`: Q_g,1's head of the blocked threat T0 − T
                     out["blocked_next"] = jnp.stack([i["total_threat"] - i["residual_threat"] for i in infos])
-                    out["q_blocked"] = jnp.stack([blocked_q(spec, learner, obs, b, goal) for b in (a,) + others])
+                    out["q_blocked"] = jnp.stack([c["global_blocked"] for c in critics])
                 g_team = own_action_gradients(lambda b: team_q(spec, learner, obs, b, goal), a)
                 out["grad_team"] = safe_norm(g_team)
                 out["cos"] = _cosine(g_team, g_agent)
