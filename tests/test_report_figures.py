@@ -176,6 +176,11 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert a05["vs_de_maddpg"] == {"de_maddpg+td3+per": None}
     (de,) = row["de_maddpg"]
     assert de["label"] == "de_maddpg+td3+per" and de["metrics"]["local_return"]["per_seed"] == [-0.3, -0.5]
+    # noop's level: seeds 0-1 of the 2-seed runs' episodes and seeds 0-2 of the 3-seed runs' (other keys), each once
+    noop = {"global_return": np.mean([-5.2, -5.4] + [-5.2, -5.4, -5.0]), "local_return": np.mean([-4.0, -4.2] * 2 + [-4.4])}
+    assert {p: {m: (pytest.approx(v[0]), v[1]) for m, v in by.items()} for p, by in row["baselines"].items()} == {
+        "noop": {m: (pytest.approx(v), 5) for m, v in noop.items()},
+        "greedy": {"global_return": (pytest.approx(-4.0), 5), "local_return": (pytest.approx(-6.0), 5)}}
     out = tmp_path / "out"
     assert result["figures"]["alpha"] == ["alpha__shopping_mall.png", "alpha__shopping_mall.svg"]
     assert os.path.getsize(out / "alpha__shopping_mall.png") > 0 and os.path.getsize(out / "alpha__shopping_mall.svg") > 0
@@ -188,6 +193,9 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     mean, half = t_interval([-0.3, -0.5])
     assert section.count("| de_maddpg+td3+per | — (none) | 2 |") == 1 and f"{mean:.2f} ± {half:.2f}" in section
     assert "MADDPG − DE-MADDPG, global return, on the same episodes:" in section
+    assert (f"Scripted baselines, mean over the seeds' final-evaluation episodes: noop global return "
+            f"{noop['global_return']:.2f}, local return {noop['local_return']:.2f} (n=5); greedy global return -4.00, "
+            "local return -6.00 (n=5).") in section
     assert "![α on shopping_mall](alpha__shopping_mall.png)" in section and "| ddpg |" not in section  # no α
     # α names the experiment, not the task: one shopping_mall column, a row per α, and the pairs of
     # "Between experiments" include the α runs against the default and against DE-MADDPG.
@@ -213,6 +221,12 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert np.allclose(level.get_ydata(), -4.5)
     seeds = [line for line in ax.get_lines() if line.get_label() == "_de_maddpg+td3+per seed"]
     assert sorted(line.get_ydata()[0] for line in seeds) == [-5.0, -4.0] and not ax.patches
+    for panel, metric in zip(fig.axes, ("global_return", "local_return")):  # the scripted baselines' grey lines
+        (reference,) = [line for line in panel.get_lines() if line.get_label().startswith("noop (")]
+        assert np.allclose(reference.get_ydata(), noop[metric])
+        assert reference.get_label() == f"noop ({noop[metric]:.2f}, n=5)"
+        assert [line.get_label() for line in panel.get_lines() if line.get_label().startswith("greedy (")] == [
+            f"greedy ({-4.0 if metric == 'global_return' else -6.0:.2f}, n=5)"]
     plt.close(fig)
 
 

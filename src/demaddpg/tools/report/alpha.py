@@ -16,7 +16,8 @@ import numpy as np
 from demaddpg.envs import DEFAULTS
 from demaddpg.stats import bootstrap_band, ci_verdict, summary_stats
 from demaddpg.tools.report.config import METRICS
-from demaddpg.tools.report.figures import BAND_REPS, BAND_SEED, PER_SEED_MAX, legend_below, save_figure, slug
+from demaddpg.tools.report.figures import (BAND_REPS, BAND_SEED, PER_SEED_MAX, baseline_levels, draw_references,
+                                          legend_below, save_figure, slug)
 from demaddpg.tools.report.paired import pair, stat_text
 from demaddpg.tools.report.runs import Group
 from demaddpg.tools.report.tables import md_table
@@ -51,8 +52,9 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
     """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label (the
     series), experiment, alpha, runs, metrics: {metric: summary_stats}, vs_default: `pair` against the
     series' default-α experiment (None for that one, or without shared episodes), vs_de_maddpg:
-    {DE-MADDPG experiment: `pair` or None}}] (by series, then α), de_maddpg: [{label, runs, metrics}]}.
-    Numbers are the final evaluation's per-seed values; pairs are from the baselines files."""
+    {DE-MADDPG experiment: `pair` or None}}] (by series, then α), de_maddpg: [{label, runs, metrics}],
+    baselines: `baseline_levels` of the task's runs (the scripted policies' level on their episodes)}.
+    Numbers are the final evaluation's per-seed values; pairs and baselines are from the baselines files."""
     single = [g for g in groups if not g.multi and not g.config.task.env]
     rows = []
     for task in dict.fromkeys(g.task for g in single):
@@ -71,7 +73,8 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
                            "vs_default": pair(g, default) if default is not None and default is not g else None,
                            "vs_de_maddpg": {d.label: pair(g, d) for d in disentangled}})
         de = [{"label": g.label, "runs": len(g.runs), "metrics": _stats(g)} for g in disentangled]
-        rows.append({"task": task, "default_alpha": default_alpha, "maddpg": maddpg, "de_maddpg": de})
+        rows.append({"task": task, "default_alpha": default_alpha, "maddpg": maddpg, "de_maddpg": de,
+                     "baselines": baseline_levels([g for g in single if g.task == task])})
     return rows
 
 
@@ -80,6 +83,13 @@ def _paired_text(paired: dict | None, metric: str) -> str:
         return ""
     stats = paired["metrics"][metric]
     return f"{stat_text(stats)} ({ci_verdict(stats)}, n={len(paired['seeds'])})"
+
+
+def _baselines_text(levels: dict) -> str:
+    """`Scripted baselines ...: noop global return -1.16, local return -0.00 (n=4); greedy ...`."""
+    parts = [f"{policy} " + ", ".join(f"{m.replace('_', ' ')} {mean:.2f}" for m, (mean, _) in by_metric.items())
+             + f" (n={max(n for _, n in by_metric.values())})" for policy, by_metric in levels.items()]
+    return "Scripted baselines, mean over the seeds' final-evaluation episodes: " + "; ".join(parts) + "."
 
 
 def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> list[str]:
@@ -105,6 +115,8 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
         metric_names = [m.replace("_", " ") for m in METRICS]
         lines += [f"**{row['task']}**", ""] + md_table(
             ["experiment", "α", "seeds"] + metric_names + [f"− default α, {m}" for m in metric_names], body) + [""]
+        if row.get("baselines"):
+            lines += [_baselines_text(row["baselines"]), ""]
         if row["de_maddpg"]:
             versus = [[p["label"], f"{p['alpha']:g}"] + [_paired_text(p["vs_de_maddpg"][d["label"]], METRICS[0])
                                                          for d in row["de_maddpg"]] for p in row["maddpg"]]
@@ -126,7 +138,8 @@ def _bootstrap_interval(per_seed: list) -> tuple[float, float] | None:
 
 
 def alpha_figure(row: dict):
-    """Two panels (global, local return) against α: MADDPG's mean and seeds, DE-MADDPG as horizontal levels.
+    """Two panels (global, local return) against α: MADDPG's mean and seeds, DE-MADDPG as horizontal levels,
+    the scripted baselines (noop, greedy) as grey reference lines where the runs have baselines files.
 
     As in the learning curves, an interval is drawn only where it says something and stays inside what the
     returns allow: each seed is shown (dots for MADDPG, thin lines for DE-MADDPG), and with more than
@@ -165,13 +178,15 @@ def alpha_figure(row: dict):
             elif len(seeds) > 1:
                 for v in seeds:
                     ax.axhline(v, color=colour, lw=0.6, alpha=0.5, ls="-", label=f"_{d['label']} seed")
+        draw_references(ax, row.get("baselines", {}), metric)
         ax.axvline(row["default_alpha"], color="0.5", lw=0.8, ls=":", label="_default α")
         ax.set_xlabel("α (weight of the global reward in MADDPG's reward)")
         ax.set_ylabel(f"{metric.replace('_', ' ')} (final evaluation)")
         ax.set_xlim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     fig.suptitle(f"{row['task']}: the α question\ndots and thin lines: seeds; with more than {PER_SEED_MAX} seeds, "
-                 f"the 95% bootstrap CI of the mean; dotted: the scenario's default α = {row['default_alpha']:g}",
+                 f"the 95% bootstrap CI of the mean; grey: scripted baselines; dotted: the scenario's default α = "
+                 f"{row['default_alpha']:g}",
                  fontsize=9)
     handles = axes[0].get_legend_handles_labels()[0]
     bottom = legend_below(fig, handles)
