@@ -109,7 +109,7 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
         "scenes-protect-maddpg": {f"{s}/{v}/vmap4" for s in ("pie_in_the_face", "street") for v in ("protect", "maddpg")},
         "scenes-paper": {f"{s}/{v}/vmap2" for s in ("pie_in_the_face", "street") for v in ("de_maddpg+td3+per", "ddpg")},
         "alpha": {f"{s}/{v}/vmap2" for s in ("random_landmarks_reference", "shopping_mall")
-                  for v in ("maddpg", "maddpg+alpha0.25", "maddpg+alpha0.5", "maddpg+alpha0.9")},
+                  for v in ("maddpg", "maddpg+alpha0.25", "maddpg+alpha0.5", "maddpg+alpha0.9", "protect+weight9")},
         "multi-protect": {f"{'+'.join(SCENARIOS)}/{v}/vmap2" for v in ("protect+uvfa", "de_maddpg+uvfa+td3+per",
                                                                        "maddpg+uvfa")},
     }
@@ -125,6 +125,8 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
                 assert (config.de_maddpg.global_n_step, config.de_maddpg.clip_local_targets) == (5, True)
             if "+alpha" in unit.variant:
                 assert config.task.alpha == float(unit.variant.split("alpha")[1])
+            if unit.variant == "protect+weight9":  # DE-MADDPG's 9 : 1, as α 0.9 weighs r_g and r_l; no α of its own
+                assert config.de_maddpg.global_weight == 9.0 and config.task.alpha is None
         if name == "alpha":
             reference = [u for u in units if u.scenario == "random_landmarks_reference"]
             assert all(resolve(u.config).task.env_overrides == {"layout": "reference"} for u in reference)

@@ -185,6 +185,9 @@ ALPHAS = (0.25, 0.5, 0.9)
 ALPHA_VARIANTS = (algorithm("maddpg"),) + tuple(
     Variant(f"maddpg+alpha{alpha}", (("algo", "maddpg"), ("alpha", alpha))) for alpha in ALPHAS)
 """MADDPG with the scenario's default α, then with each of ALPHAS."""
+PROTECT_WEIGHT9 = Variant("protect+weight9", PROTECT.overrides + (("global_weight", 9.0),))
+"""protect whose actors weigh the global critic 9 to the local critics' 1 (`--global-weight 9`): DE-MADDPG's
+counterpart of MADDPG's α 0.9 (r = 0.9 r_g + 0.1 r_l weighs them 9 : 1; eq. 2's equal weights are α 0.5's)."""
 REFERENCE_SCENE = FIDELITY_SCENES[0]
 PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),) + PROTECT.overrides[4:])
 """DE-MAUPG (TD3+PER) with protect's n-step (n = 5) global targets and clipped local targets."""
@@ -216,7 +219,8 @@ PRESETS: dict[str, SweepPreset] = {
                     ("pie_in_the_face", "street"), seeds=2, base=PAPER_BASE, evaluate_baselines=True),
         SweepPreset("alpha", "the alpha question: MADDPG with the entangled reward's alpha in {default, 0.25, 0.5, "
                     "0.9} on the reference scene and Shopping Mall, 2 seeds, 20 000 episodes, each cell beside the "
-                    "scripted baselines (DE-MADDPG, which has no alpha, is the horizontal band)", ALPHA_VARIANTS,
+                    "scripted baselines (DE-MADDPG, which has no alpha, is the horizontal band); protect+weight9 is DE-MADDPG "
+                    "weighing its critics 9 : 1 as alpha 0.9 does", ALPHA_VARIANTS + (PROTECT_WEIGHT9,),
                     ("random_landmarks_reference", "shopping_mall"), seeds=2, base=PAPER_BASE,
                     scenes=(REFERENCE_SCENE,), evaluate_baselines=True),
         SweepPreset("multi-protect", "Tables III-IV at the paper's budget: DE-MAUPG (TD3+PER) with protect's options "
