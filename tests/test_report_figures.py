@@ -191,7 +191,7 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert "(overlaps 0, n=2) |" in section  # -1.75 ± 3.18: the α 0.25 row against the default
     assert "| maddpg | 0.8 (default) | 2 |" in section
     mean, half = t_interval([-0.3, -0.5])
-    assert section.count("| de_maddpg+td3+per | — (none) | 2 |") == 1 and f"{mean:.2f} ± {half:.2f}" in section
+    assert section.count("| de_maddpg+td3+per | no α | 2 |") == 1 and f"{mean:.2f} ± {half:.2f}" in section
     assert "MADDPG − DE-MADDPG, global return, on the same episodes:" in section
     assert (f"Scripted baselines, mean over the seeds' final-evaluation episodes: noop global return "
             f"{noop['global_return']:.2f}, local return {noop['local_return']:.2f} (n=5); greedy global return -4.00, "
@@ -240,7 +240,9 @@ def test_the_alpha_figure_draws_bootstrap_intervals_inside_the_returns_range_for
            "maddpg": [{"label": "maddpg", "experiment": "maddpg", "alpha": 0.8, "runs": 1,
                        "metrics": {m: summary_stats(maddpg) for m in ("global_return", "local_return")}}],
            "de_maddpg": [{"label": "de", "runs": 1,
-                          "metrics": {m: summary_stats(de) for m in ("global_return", "local_return")}}]}
+                          "metrics": {m: summary_stats(de) for m in ("global_return", "local_return")}},
+                         {"label": "de9", "runs": 1, "global_weight": 9.0,
+                          "metrics": {m: summary_stats([-0.2, -0.3]) for m in ("global_return", "local_return")}}]}
     assert summary_stats(de)["mean"] + summary_stats(de)["ci95"] > 0  # what the figure must not draw
     fig = alpha_figure(row)
     ax = fig.axes[0]
@@ -248,6 +250,8 @@ def test_the_alpha_figure_draws_bootstrap_intervals_inside_the_returns_range_for
     low, high = bootstrap_band(np.array(de)[:, None], 2000, 0)
     assert (band.get_y(), band.get_y() + band.get_height()) == pytest.approx((low[0], high[0]))
     assert min(de) <= band.get_y() and band.get_y() + band.get_height() <= max(de) < 0
+    # a DE-MADDPG whose actors weigh the global critic w : 1 is labelled with the α of the same ratio, w / (1 + w)
+    assert {"de (no α, n=5)", "de9 (no α; weights 9 : 1, as α 0.9, n=2)"} <= {line.get_label() for line in ax.get_lines()}
     (bars,) = ax.containers
     (segment,) = np.asarray(bars.lines[2][0].get_segments())
     low, high = bootstrap_band(np.array(maddpg)[:, None], 2000, 0)

@@ -52,7 +52,8 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
     """Per task whose MADDPG groups cover ≥ 2 distinct α: {task, default_alpha, maddpg: [{label (the
     series), experiment, alpha, runs, metrics: {metric: summary_stats}, vs_default: `pair` against the
     series' default-α experiment (None for that one, or without shared episodes), vs_de_maddpg:
-    {DE-MADDPG experiment: `pair` or None}}] (by series, then α), de_maddpg: [{label, runs, metrics}],
+    {DE-MADDPG experiment: `pair` or None}}] (by series, then α), de_maddpg: [{label, runs, metrics,
+    global_weight}],
     baselines: `baseline_levels` of the task's runs (the scripted policies' level on their episodes)}.
     Numbers are the final evaluation's per-seed values; pairs and baselines are from the baselines files."""
     single = [g for g in groups if not g.multi and not g.config.task.env]
@@ -72,7 +73,8 @@ def alpha_rows(groups: list[Group]) -> list[dict]:
                            "runs": len(g.runs), "metrics": _stats(g),
                            "vs_default": pair(g, default) if default is not None and default is not g else None,
                            "vs_de_maddpg": {d.label: pair(g, d) for d in disentangled}})
-        de = [{"label": g.label, "runs": len(g.runs), "metrics": _stats(g)} for g in disentangled]
+        de = [{"label": g.label, "runs": len(g.runs), "metrics": _stats(g),
+               "global_weight": float(g.config.de_maddpg.global_weight)} for g in disentangled]
         rows.append({"task": task, "default_alpha": default_alpha, "maddpg": maddpg, "de_maddpg": de,
                      "baselines": baseline_levels([g for g in single if g.task == task])})
     return rows
@@ -83,6 +85,13 @@ def _paired_text(paired: dict | None, metric: str) -> str:
         return ""
     stats = paired["metrics"][metric]
     return f"{stat_text(stats)} ({ci_verdict(stats)}, n={len(paired['seeds'])})"
+
+
+def _weights_text(de: dict) -> str:
+    """`no α`, or for an actor objective w Q_g + Q_l with w ≠ 1 the α whose r = α r_g + (1 − α) r_l weighs the
+    returns alike (α / (1 − α) = w): `no α; weights 9 : 1, as α 0.9`."""
+    w = de.get("global_weight", 1.0)
+    return "no α" if w == 1.0 else f"no α; weights {w:g} : 1, as α {w / (1.0 + w):.3g}"
 
 
 def _baselines_text(levels: dict) -> str:
@@ -110,7 +119,7 @@ def alpha_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> li
         body = [[p["label"], f"{p['alpha']:g}" + (" (default)" if p["alpha"] == row["default_alpha"] else ""),
                  str(len(p["metrics"][METRICS[0]]["per_seed"]))] + [stat_text(p["metrics"][m]) for m in METRICS]
                 + [_paired_text(p["vs_default"], m) for m in METRICS] for p in row["maddpg"]]
-        body += [[d["label"], "— (none)", str(len(d["metrics"][METRICS[0]]["per_seed"]))]
+        body += [[d["label"], _weights_text(d), str(len(d["metrics"][METRICS[0]]["per_seed"]))]
                  + [stat_text(d["metrics"][m]) for m in METRICS] + [""] * len(METRICS) for d in row["de_maddpg"]]
         metric_names = [m.replace("_", " ") for m in METRICS]
         lines += [f"**{row['task']}**", ""] + md_table(
@@ -171,7 +180,7 @@ def alpha_figure(row: dict):
                 continue
             colour = colours[(len(labels) + j) % len(colours)]
             seeds = [v for v in stats["per_seed"] if v is not None]
-            ax.axhline(stats["mean"], color=colour, lw=1.5, label=f"{d['label']} (no α, n={len(seeds)})")
+            ax.axhline(stats["mean"], color=colour, lw=1.5, label=f"{d['label']} ({_weights_text(d)}, n={len(seeds)})")
             interval = _bootstrap_interval(stats["per_seed"])
             if interval is not None:
                 ax.axhspan(*interval, color=colour, alpha=0.15, lw=0)
