@@ -140,13 +140,25 @@ def draw_group(ax, episodes: np.ndarray, values: np.ndarray, label: str, marker:
     return line
 
 
+LEGEND_CHAR_IN = 0.055
+"""Width of one character of the 7-point legend text, in inches (with some slack), to fit its columns."""
+LEGEND_ROW_IN = 0.17
+"""Height of one legend row, in inches."""
+
+
 def legend_below(fig, handles: list) -> float:
-    """The groups' legend under the panels (up to 3 columns); returns the figure fraction it takes."""
+    """The groups' legend under the panels, in as many columns (up to 3) as its longest label leaves room
+    for in the figure's width; the figure grows by the legend's rows, so the panels keep their size.
+    Returns the figure fraction the legend takes."""
     if not handles:
         return 0.0
-    columns = min(3, -(-len(handles) // 3))
+    widest = max(len(h.get_label()) for h in handles) * LEGEND_CHAR_IN + 0.6  # + the handle's line
+    columns = max(1, min(3, -(-len(handles) // 3), int(fig.get_figwidth() // widest)))
+    rows = -(-len(handles) // columns)
+    legend_in = LEGEND_ROW_IN * rows + 0.1
+    fig.set_figheight(fig.get_figheight() + legend_in)
     fig.legend(handles=handles, loc="lower center", ncol=columns, fontsize=7, frameon=False)
-    return 0.04 * -(-len(handles) // columns) + 0.01
+    return legend_in / fig.get_figheight()
 
 
 def curves_figure(groups: list[Group], task: str, source: str):
