@@ -17,7 +17,7 @@ from test_report import MADDPG, MALL, REPS, BOOT_SEED, make_run, write_baselines
 from demaddpg.stats import bootstrap_band, mean_and_band
 from demaddpg.tools.report import ReportConfig, write_report
 from demaddpg.tools.report.alpha import alpha_figure, alpha_rows
-from demaddpg.tools.report.figures import PER_SEED_MAX, curves_figure, short_number
+from demaddpg.tools.report.figures import PER_SEED_MAX, curves_figure, legend_below, short_number
 from demaddpg.tools.report.runs import group_runs, load_run
 
 matplotlib.use("Agg")
@@ -55,6 +55,25 @@ def test_episode_ticks_are_short_and_do_not_run_together(tmp_path):
         low, high = ax.get_xlim()
         labels = [t.get_text() for t, x in zip(ax.get_xticklabels(), ax.get_xticks()) if low <= x <= high]
         assert labels == ["0", "5k", "10k", "15k", "20k"]
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("label_chars, columns", [(12, 2), (110, 1)])
+def test_the_legend_fits_the_figures_width_below_the_panels_which_keep_their_height(label_chars, columns):
+    fig, ax = plt.subplots(figsize=(11.0, 4.0))
+    handles = [ax.plot([0, 1], [k, k], label=f"{k}" + "x" * (label_chars - 1))[0] for k in range(4)]
+    bottom = legend_below(fig, handles)
+    rows = -(-4 // columns)
+    assert fig.get_figheight() == pytest.approx(4.0 + 0.17 * rows + 0.1)  # grown by the legend's rows
+    assert bottom == pytest.approx((0.17 * rows + 0.1) / fig.get_figheight())
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    fig.canvas.draw()
+    (legend,) = fig.legends
+    assert legend._ncols == columns
+    renderer = fig.canvas.get_renderer()
+    box, panel = legend.get_window_extent(renderer), ax.get_tightbbox(renderer)
+    assert 0 <= box.x0 and box.x1 <= fig.bbox.width  # no label cut off at the sides
+    assert box.y1 <= panel.y0 + 1  # below the panel's tick labels, not over them
     plt.close(fig)
 
 
