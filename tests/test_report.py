@@ -245,6 +245,30 @@ def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_epi
     assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
 
 
+def test_two_multi_scenario_experiments_are_paired_on_each_scenario_they_were_both_evaluated_on(tmp_path):
+    root = tmp_path / "runs"
+    maupg = MULTI.replace(algo="maddpg", td3=False, per=False)
+    de = make_run(root, "multi/de", MULTI, [-3.0, -3.1], [-0.2, -0.3])
+    ma = make_run(root, "multi/maupg", maupg, [-5.0, -5.5], [-1.0, -1.1])
+    single = make_run(root, "mall/maddpg", MADDPG.replace(seeds=2), [-4.5, -4.8], [-2.0, -1.0])
+    noop_mall, noop_street = ([-5.2, -5.4], [-4.0, -4.0]), ([-3.3, -3.6], [-2.0, -2.0])
+    write_baselines(de, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": noop_mall})
+    write_baselines(de, "street", 1000, {"learned": ([-2.5, -2.6], [-0.1, -0.2]), "noop": noop_street})
+    write_baselines(ma, "shopping_mall", 1000, {"learned": ([-4.5, -4.6], [-1.0, -1.5]), "noop": noop_mall})
+    write_baselines(ma, "street", 1000, {"learned": ([-3.0, -2.4], [-0.6, -0.4]), "noop": noop_street})
+    # the single-scenario MADDPG played the same mall episodes, but trained on another task: not paired with either
+    write_baselines(single, "shopping_mall", 1000, {"learned": ([-4.5, -4.8], [-2.0, -1.0]), "noop": noop_mall})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    rows = {row["task"]: row for row in result["paired"]}
+    assert sorted(rows) == ["shopping_mall", "street"]
+    assert {(row["x"], row["y"]) for row in rows.values()} == {("de_maddpg+uvfa+td3+per", "maddpg+uvfa")}
+    assert rows["shopping_mall"]["metrics"]["global_return"]["per_seed"] == pytest.approx([0.5, -0.4])
+    assert rows["street"]["metrics"]["global_return"]["per_seed"] == pytest.approx([0.5, -0.2])
+    assert rows["street"]["metrics"]["local_return"]["per_seed"] == pytest.approx([0.5, 0.2])
+    section = open(tmp_path / "out" / "report.md").read().split("## Between experiments")[1].split("\n## ")[0]
+    assert "| de_maddpg+uvfa+td3+per | maddpg+uvfa | street | 2 |" in section
+
+
 def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
     result = report_of(runs, tmp_path)
     with open(os.path.join(result["out"], "report.md")) as f:

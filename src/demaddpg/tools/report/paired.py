@@ -126,12 +126,13 @@ def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[st
     return values
 
 
-def pair(x: Group, y: Group) -> dict | None:
-    """x − y per seed where both played the same evaluation episodes: the same seed key and the same
-    noop return on them (noop's return depends on the episodes alone, so a different episode count
-    or evaluation seed shows there). {"seeds": [[seed, seeds, index]], "metrics": {metric:
-    paired_stats}}, or None when they share no episodes."""
-    xs, ys = _per_seed(x, x.config.scenario_label), _per_seed(y, y.config.scenario_label)
+def pair(x: Group, y: Group, scenario: str | None = None) -> dict | None:
+    """x − y per seed where both played the same evaluation episodes of `scenario` (default: the one
+    they trained on): the same seed key and the same noop return on them (noop's return depends on the
+    episodes alone, so a different episode count or evaluation seed shows there). {"seeds": [[seed,
+    seeds, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
+    xs = _per_seed(x, scenario or x.config.scenario_label)
+    ys = _per_seed(y, scenario or y.config.scenario_label)
     seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
     if not seeds:
         return None
@@ -141,15 +142,22 @@ def pair(x: Group, y: Group) -> dict | None:
 
 
 def paired_rows(groups: list[Group]) -> list[dict]:
-    """Every two single-scenario experiments on one task that share evaluation episodes (`pair`):
-    X − Y per seed, mean and 95% t half-width, for each metric; X is the one listed first in the tables."""
-    single = [g for g in groups if not g.multi]
+    """Every two experiments on one task that share evaluation episodes (`pair`): X − Y per seed, mean
+    and 95% t half-width, for each metric; X is the one listed first in the tables. Two multi-scenario
+    experiments trained on the same scenarios are paired on each scenario they were evaluated on
+    (Tables III-IV's columns)."""
     rows = []
-    for i, x in enumerate(single):
-        for y in single[i + 1:]:
-            paired = pair(x, y) if x.task == y.task else None
-            if paired is not None:
-                rows.append({"x": x.label, "y": y.label, "task": x.task, **paired})
+    for multi in (False, True):
+        same_kind = [g for g in groups if g.multi == multi]
+        for i, x in enumerate(same_kind):
+            for y in same_kind[i + 1:]:
+                if x.task != y.task:
+                    continue
+                for scenario in x.config.scenario_list if multi else (None,):
+                    paired = pair(x, y, scenario)
+                    if paired is not None:
+                        task = task_label(x.config, scenario) if multi else x.task
+                        rows.append({"x": x.label, "y": y.label, "task": task, **paired})
     return rows
 
 
