@@ -12,7 +12,7 @@ import matplotlib
 import numpy as np
 import pytest
 from scipy import stats
-from test_report import MADDPG, MALL, REPS, BOOT_SEED, make_run, write_baselines, write_fixture
+from test_report import MADDPG, MALL, MULTI, REPS, BOOT_SEED, make_run, write_baselines, write_fixture
 
 from demaddpg.stats import bootstrap_band, mean_and_band
 from demaddpg.tools.report import ReportConfig, write_report
@@ -143,6 +143,27 @@ def test_noop_and_greedy_are_reference_lines_where_a_baselines_file_exists(tmp_p
                                              curve=curve_of(values, values))), "shopping_mall", "eval")
     assert not [line for ax in plain.axes for line in ax.get_lines() if line.get_label().startswith(("noop", "greedy"))]
     plt.close(plain)
+
+
+def test_a_multi_scenario_curves_reference_is_the_baselines_mean_over_its_scenarios(tmp_path):
+    values = -np.ones((2, len(EPISODES)))
+    whole = make_run(tmp_path, "whole", MULTI, [-3.0, -3.1], [-0.2, -0.3], curve=curve_of(values, values))
+    write_baselines(whole, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]),
+                                                   "noop": ([-5.2, -5.4], [-4.0, -4.2])})
+    write_baselines(whole, "street", 1000, {"learned": ([-2.5, -2.6], [-0.1, -0.2]),
+                                            "noop": ([-3.0, -3.6], [-2.0, -2.2])})
+    fig = curves_figure(groups_of(whole), MULTI.scenario_label, "eval")
+    # each evaluation episode draws one of the two scenarios uniformly: seed 0 expects -4.1, seed 1 -4.5
+    for ax, expected in zip(fig.axes, (-4.3, -3.1)):
+        (noop,) = [line for line in ax.get_lines() if line.get_label().startswith("noop (")]
+        assert np.allclose(noop.get_ydata(), expected) and noop.get_label() == f"noop ({expected:.2f}, n=2)"
+    plt.close(fig)
+    partial = make_run(tmp_path, "partial", MULTI, [-3.0, -3.1], [-0.2, -0.3], curve=curve_of(values, values))
+    write_baselines(partial, "street", 1000, {"learned": ([-2.5, -2.6], [-0.1, -0.2]),
+                                              "noop": ([-3.0, -3.6], [-2.0, -2.2])})
+    fig = curves_figure(groups_of(partial), MULTI.scenario_label, "eval")  # no file on shopping_mall: no line
+    assert not [line for ax in fig.axes for line in ax.get_lines() if line.get_label().startswith("noop")]
+    plt.close(fig)
 
 
 ALPHA_RUNS = {  # name: (config, [S] global, [S] local): MADDPG at the default α 0.8 and two others, DE-MADDPG

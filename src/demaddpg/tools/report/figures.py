@@ -95,21 +95,24 @@ def episode_axis(ax) -> None:
 
 def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int]]]:
     """policy -> metric -> (mean, seeds) of each scripted baseline in the groups' baselines files
-    (`eval__<scenario>__<episodes>__baselines.json`, single-scenario groups; the same seed of the
-    same episodes evaluated by several runs counts once). Empty when no group has such a file."""
+    (`eval__<scenario>__<episodes>__baselines.json`; the same seed of the same episodes evaluated by
+    several runs counts once). A multi-scenario group's level is, per seed, the mean over the scenarios
+    it trained on, which is what its curve's evaluation episodes, each drawing a scenario uniformly,
+    expect; it needs a file on every one of them. Empty when no group has such files."""
     levels: dict[str, dict[str, tuple[float, int]]] = {}
     for policy in BASELINES:
         for metric in METRICS:
             seen = {}
             for g in groups:
-                if g.multi:
-                    continue
+                scenarios = g.config.scenario_list if g.multi else (g.config.scenario_label,)
                 for run in g.runs:
-                    policies = run.baselines.get(g.config.scenario_label, {})
-                    if policy in policies:
-                        for i, v in enumerate(policies[policy][metric]["per_seed"]):
-                            if v is not None:
-                                seen[(run.config.run.seed, run.config.run.seeds, i, v)] = float(v)
+                    files = [run.baselines.get(scenario, {}) for scenario in scenarios]
+                    if not all(policy in f for f in files):
+                        continue
+                    per_scenario = [f[policy][metric]["per_seed"] for f in files]
+                    for i, values in enumerate(zip(*per_scenario)):
+                        if None not in values:
+                            seen[(run.config.run.seed, run.config.run.seeds, i, values)] = float(np.mean(values))
             if seen:
                 levels.setdefault(policy, {})[metric] = (float(np.mean(list(seen.values()))), len(seen))
     return levels
