@@ -234,7 +234,7 @@ def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_epi
     result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
     (row,) = result["paired"]
     assert (row["x"], row["y"], row["task"]) == ("de_maddpg+td3+per", "maddpg", "shopping_mall")
-    assert row["seeds"] == [[0, 2, 0], [0, 2, 1]]
+    assert row["seeds"] == [[0, 0], [0, 1]]
     glob_, local = row["metrics"]["global_return"], row["metrics"]["local_return"]
     assert glob_["per_seed"] == pytest.approx([0.5, -0.2])
     assert local["per_seed"] == pytest.approx([1.7, 0.5])
@@ -243,6 +243,30 @@ def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_epi
     section = open(tmp_path / "out" / "report.md").read().split("## Between experiments")[1].split("\n## ")[0]
     assert "| de_maddpg+td3+per | maddpg | shopping_mall | 2 |" in section
     assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
+
+
+def test_a_2_seed_and_a_4_seed_run_pair_on_their_shared_seeds_where_both_baselines_agree(tmp_path):
+    """split(key(seed), n)[i] does not depend on n (partitionable Threefry): seeds 0-1 of a 4-seed run play a
+    2-seed run's episodes. noop and greedy scoring alike is the check; greedy differing on equal noop is not paired."""
+    import jax
+    assert jax.random.key_data(jax.random.split(jax.random.key(0), 2))[1].tolist() == \
+        jax.random.key_data(jax.random.split(jax.random.key(0), 4))[1].tolist()
+    root = tmp_path / "runs"
+    de = make_run(root, "de", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    maddpg = make_run(root, "maddpg", MADDPG.replace(seeds=4), [-4.5, -4.8, -4.0, -4.1], [-2.0, -1.0, -1.0, -1.0])
+    write_baselines(de, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]),
+                                                "noop": ([-5.2, -5.4], [-4.0, -4.0]), "greedy": ([-4.3, -4.1], [-6.0, -6.0])})
+    write_baselines(maddpg, "shopping_mall", 1000, {"learned": ([-4.5, -4.8, -4.0, -4.1], [-2.0, -1.0, -1.0, -1.0]),
+                                                    "noop": ([-5.2, -5.4, -5.0, -5.1], [-4.0] * 4),
+                                                    "greedy": ([-4.3, -4.1, -4.0, -4.2], [-6.0] * 4)})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))["paired"]
+    assert row["seeds"] == [[0, 0], [0, 1]]
+    assert row["metrics"]["global_return"]["per_seed"] == pytest.approx([0.5, -0.2])
+    write_baselines(maddpg, "shopping_mall", 1000, {"learned": ([-4.5, -4.8, -4.0, -4.1], [-2.0, -1.0, -1.0, -1.0]),
+                                                    "noop": ([-5.2, -5.4, -5.0, -5.1], [-4.0] * 4),
+                                                    "greedy": ([-4.3, -4.6, -4.0, -4.2], [-6.0] * 4)})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "again"), rliable=False))["paired"]
+    assert row["seeds"] == [[0, 0]]  # seed 1's greedy scored otherwise: other episodes
 
 
 def test_two_multi_scenario_experiments_are_paired_on_each_scenario_they_were_both_evaluated_on(tmp_path):

@@ -200,27 +200,28 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
             assert point["metrics"][metric]["per_seed"] == values
             assert point["metrics"][metric]["mean"] == pytest.approx(mean)
             assert point["metrics"][metric]["ci95"] == pytest.approx(half)
-    # Paired per seed on the same episodes: α 0.25 and the default are both seeds 0-1 of a 2-seed run;
-    # α 0.5's 3-seed run has other seed keys (split(key(0), 3) is not split(key(0), 2)), so it pairs with neither.
+    # Paired per seed on the same episodes: α 0.25 and the default are seeds 0-1 of a 2-seed run, and α 0.5's
+    # 3-seed run plays their episodes on its seeds 0-1 (split(key(0), 3)[:2] is split(key(0), 2)).
     a025, a05, default = row["maddpg"]
-    assert default["vs_default"] is None and a05["vs_default"] is None
-    assert a025["vs_default"]["seeds"] == [[0, 2, 0], [0, 2, 1]]
+    assert default["vs_default"] is None
+    assert a025["vs_default"]["seeds"] == [[0, 0], [0, 1]] and a05["vs_default"]["seeds"] == [[0, 0], [0, 1]]
     difference = np.array([-9.0, -9.5]) - np.array([-7.0, -8.0])
     mean, half = t_interval(difference)
     assert a025["vs_default"]["metrics"]["global_return"]["per_seed"] == pytest.approx(difference.tolist())
     assert a025["vs_default"]["metrics"]["global_return"]["ci95"] == pytest.approx(half)
     local = np.array([-0.5, -0.7]) - np.array([-1.4, -1.6])
     assert a025["vs_default"]["metrics"]["local_return"]["mean"] == pytest.approx(local.mean())
+    assert a05["vs_default"]["metrics"]["global_return"]["per_seed"] == pytest.approx([-1.0, -0.5])
     versus_de = a025["vs_de_maddpg"]["de_maddpg+td3+per"]["metrics"]["global_return"]
     assert versus_de["per_seed"] == pytest.approx([-9.0 + 4.0, -9.5 + 5.0])
-    assert a05["vs_de_maddpg"] == {"de_maddpg+td3+per": None}
+    assert a05["vs_de_maddpg"]["de_maddpg+td3+per"]["metrics"]["global_return"]["per_seed"] == pytest.approx([-4.0, -3.5])
     (de,) = row["de_maddpg"]
     assert de["label"] == "de_maddpg+td3+per" and de["metrics"]["local_return"]["per_seed"] == [-0.3, -0.5]
-    # noop's level: seeds 0-1 of the 2-seed runs' episodes and seeds 0-2 of the 3-seed runs' (other keys), each once
-    noop = {"global_return": np.mean([-5.2, -5.4] + [-5.2, -5.4, -5.0]), "local_return": np.mean([-4.0, -4.2] * 2 + [-4.4])}
+    # noop's level: the episodes of seeds 0, 1 and 2, each once however many runs played them
+    noop = {"global_return": np.mean([-5.2, -5.4, -5.0]), "local_return": np.mean([-4.0, -4.2, -4.4])}
     assert {p: {m: (pytest.approx(v[0]), v[1]) for m, v in by.items()} for p, by in row["baselines"].items()} == {
-        "noop": {m: (pytest.approx(v), 5) for m, v in noop.items()},
-        "greedy": {"global_return": (pytest.approx(-4.0), 5), "local_return": (pytest.approx(-6.0), 5)}}
+        "noop": {m: (pytest.approx(v), 3) for m, v in noop.items()},
+        "greedy": {"global_return": (pytest.approx(-4.0), 3), "local_return": (pytest.approx(-6.0), 3)}}
     out = tmp_path / "out"
     assert result["figures"]["alpha"] == ["alpha__shopping_mall.png", "alpha__shopping_mall.svg"]
     assert os.path.getsize(out / "alpha__shopping_mall.png") > 0 and os.path.getsize(out / "alpha__shopping_mall.svg") > 0
@@ -234,8 +235,8 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert section.count("| de_maddpg+td3+per | no α | 2 |") == 1 and f"{mean:.2f} ± {half:.2f}" in section
     assert "MADDPG − DE-MADDPG, global return, on the same episodes:" in section
     assert (f"Scripted baselines, mean over the seeds' final-evaluation episodes: noop global return "
-            f"{noop['global_return']:.2f}, local return {noop['local_return']:.2f} (n=5); greedy global return -4.00, "
-            "local return -6.00 (n=5).") in section
+            f"{noop['global_return']:.2f}, local return {noop['local_return']:.2f} (n=3); greedy global return -4.00, "
+            "local return -6.00 (n=3).") in section
     assert "![α on shopping_mall](alpha__shopping_mall.png)" in section and "| ddpg |" not in section  # no α
     # α names the experiment, not the task: one shopping_mall column, a row per α, and the pairs of
     # "Between experiments" include the α runs against the default and against DE-MADDPG.
@@ -244,8 +245,10 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     assert {"maddpg", "maddpg [alpha=0.25]", "maddpg [alpha=0.5]", "ddpg [alpha=0.5]"} <= set(table["rows"])
     pairs = {frozenset((p["x"], p["y"])) for p in result["paired"]}
     assert {frozenset(("maddpg", "maddpg [alpha=0.25]")), frozenset(("de_maddpg+td3+per", "maddpg [alpha=0.25]"))} <= pairs
-    # α 0.5 pairs only with the other 3-seed run, ddpg's
-    assert [p for p in pairs if "maddpg [alpha=0.5]" in p] == [frozenset(("maddpg [alpha=0.5]", "ddpg [alpha=0.5]"))]
+    # α 0.5 pairs with every other run: with ddpg's on 3 seeds, with the 2-seed runs on their 2
+    assert {p for p in pairs if "maddpg [alpha=0.5]" in p} == {frozenset(("maddpg [alpha=0.5]", other)) for other in (
+        "ddpg [alpha=0.5]", "maddpg", "maddpg [alpha=0.25]", "de_maddpg+td3+per")}
+    assert {len(p["seeds"]) for p in result["paired"] if {p["x"], p["y"]} == {"maddpg [alpha=0.5]", "ddpg [alpha=0.5]"}} == {3}
     # The figure: MADDPG's means against α and its seeds as dots; DE-MADDPG's level and, with 2 seeds, each
     # seed's level instead of a band (no interval is drawn for 2 or 3 seeds, as in the learning curves).
     fig = alpha_figure(row)
@@ -264,9 +267,9 @@ def test_the_alpha_question_has_its_figure_section_and_numbers(tmp_path):
     for panel, metric in zip(fig.axes, ("global_return", "local_return")):  # the scripted baselines' grey lines
         (reference,) = [line for line in panel.get_lines() if line.get_label().startswith("noop (")]
         assert np.allclose(reference.get_ydata(), noop[metric])
-        assert reference.get_label() == f"noop ({noop[metric]:.2f}, n=5)"
+        assert reference.get_label() == f"noop ({noop[metric]:.2f}, n=3)"
         assert [line.get_label() for line in panel.get_lines() if line.get_label().startswith("greedy (")] == [
-            f"greedy ({-4.0 if metric == 'global_return' else -6.0:.2f}, n=5)"]
+            f"greedy ({-4.0 if metric == 'global_return' else -6.0:.2f}, n=3)"]
     plt.close(fig)
 
 

@@ -96,9 +96,10 @@ def episode_axis(ax) -> None:
 def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int]]]:
     """policy -> metric -> (mean, seeds) of each scripted baseline in the groups' baselines files
     (`eval__<scenario>__<episodes>__baselines.json`; the same seed of the same episodes evaluated by
-    several runs counts once). A multi-scenario group's level is, per seed, the mean over the scenarios
-    it trained on, which is what its curve's evaluation episodes, each drawing a scenario uniformly,
-    expect; it needs a file on every one of them. Empty when no group has such files."""
+    several runs, of any seed count (`paired._per_seed`), counts once). A multi-scenario group's level
+    is, per seed, the mean over the scenarios it trained on, which is what its curve's evaluation
+    episodes, each drawing a scenario uniformly, expect; it needs a file on every one of them. Empty
+    when no group has such files."""
     levels: dict[str, dict[str, tuple[float, int]]] = {}
     for policy in BASELINES:
         for metric in METRICS:
@@ -112,7 +113,7 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
                     per_scenario = [f[policy][metric]["per_seed"] for f in files]
                     for i, values in enumerate(zip(*per_scenario)):
                         if None not in values:
-                            seen[(run.config.run.seed, run.config.run.seeds, i, values)] = float(np.mean(values))
+                            seen[(run.config.run.seed, i, values)] = float(np.mean(values))
             if seen:
                 levels.setdefault(policy, {})[metric] = (float(np.mean(list(seen.values()))), len(seen))
     return levels

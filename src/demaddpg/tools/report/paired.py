@@ -112,28 +112,37 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
-def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int, int], dict[str, float]]:
-    """(run seed, seeds, index) -> {metric: learned value, "noop": noop's global return} from the
-    group's baselines files. A seed is named by all three because its key is `split(key(seed), seeds)[index]`."""
+def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, float]]:
+    """(run seed, index) -> {metric: learned value, "noop"/"greedy": that baseline's global return} from
+    the group's baselines files. Seed `index` of a run's key is `split(key(seed), seeds)[index]`, which
+    JAX's partitionable Threefry (the default) draws independently of `seeds`: seed 1 of a 2-seed run
+    and of a 4-seed run play the same episodes, and `pair` checks that they did."""
     values = {}
     for run in group.runs:
         policies = run.baselines.get(scenario)
         if policies is None or "noop" not in policies:
             continue
         for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
-            values[(run.config.run.seed, run.config.run.seeds, i)] = {
-                "noop": noop, **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
+            values[(run.config.run.seed, i)] = {
+                **{b: policies[b]["global_return"]["per_seed"][i] for b in BASELINES if b in policies},
+                **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
     return values
+
+
+def same_episodes(x: dict[str, float], y: dict[str, float]) -> bool:
+    """Whether two seeds' baselines scored alike: a scripted policy's return depends on the episodes alone."""
+    shared = [b for b in BASELINES if b in x and b in y]
+    return all(math.isclose(x[b], y[b], rel_tol=1e-6) for b in shared)
 
 
 def pair(x: Group, y: Group, scenario: str | None = None) -> dict | None:
     """x − y per seed where both played the same evaluation episodes of `scenario` (default: the one
     they trained on): the same seed key and the same noop return on them (noop's return depends on the
-    episodes alone, so a different episode count or evaluation seed shows there). {"seeds": [[seed,
-    seeds, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
+    episodes alone, so a different episode count or evaluation seed shows there; greedy's too, where both
+    have it). {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
     xs = _per_seed(x, scenario or x.config.scenario_label)
     ys = _per_seed(y, scenario or y.config.scenario_label)
-    seeds = sorted(s for s in xs.keys() & ys.keys() if math.isclose(xs[s]["noop"], ys[s]["noop"], rel_tol=1e-6))
+    seeds = sorted(s for s in xs.keys() & ys.keys() if same_episodes(xs[s], ys[s]))
     if not seeds:
         return None
     return {"seeds": [list(s) for s in seeds],
@@ -164,7 +173,7 @@ def paired_rows(groups: list[Group]) -> list[dict]:
 def paired_markdown(rows: list[dict]) -> list[str]:
     lines = ["## Between experiments (same evaluation episodes)", "",
              "Two experiments on one task, paired per seed where both played the very same evaluation episodes "
-             "(the same seed key, `--seed` and `--seeds` of the run and the index in it, and noop's return on them equal): "
+             "(the same seed key, `--seed` of the run and the index in it, and noop's and greedy's returns on them equal): "
              "X − Y per seed, ± the 95% t half-width over those seeds, and where that interval lies against 0.", ""]
     if not rows:
         return lines + ["No two experiments share evaluation episodes (`demaddpg evaluate RUN --baselines` on the same seeds).", ""]
