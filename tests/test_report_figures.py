@@ -157,6 +157,7 @@ def test_a_multi_scenario_curves_reference_is_the_baselines_mean_over_its_scenar
     for ax, expected in zip(fig.axes, (-4.3, -3.1)):
         (noop,) = [line for line in ax.get_lines() if line.get_label().startswith("noop (")]
         assert np.allclose(noop.get_ydata(), expected) and noop.get_label() == f"noop ({expected:.2f}, n=2)"
+    assert "their mean over the scenarios" in fig._suptitle.get_text()
     plt.close(fig)
     partial = make_run(tmp_path, "partial", MULTI, [-3.0, -3.1], [-0.2, -0.3], curve=curve_of(values, values))
     write_baselines(partial, "street", 1000, {"learned": ([-2.5, -2.6], [-0.1, -0.2]),

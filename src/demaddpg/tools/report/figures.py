@@ -193,7 +193,8 @@ def curves_figure(groups: list[Group], task: str, source: str):
     if any(n > PER_SEED_MAX for n in seeds):
         parts.append("band: 95% bootstrap CI of the mean")
     if levels:
-        parts.append("grey: scripted baselines (final-evaluation episodes)")
+        parts.append("grey: scripted baselines (final-evaluation episodes"
+                     + ("; their mean over the scenarios)" if any(g.multi for g in groups) else ")"))
     fig.suptitle(f"{task}\n" + "; ".join(parts), fontsize=9)
     fig.tight_layout(rect=(0, bottom, 1, 0.98))
     return fig
