@@ -318,7 +318,7 @@ def test_marl_eval_json_has_marl_evals_structure_and_the_run_files_numbers(tmp_p
     assert result["marl_eval"] == "marl_eval.json"
     with open(tmp_path / "out" / "marl_eval.json") as f:
         data = json.load(f)
-    assert list(data) == ["vip_protection"]
+    assert list(data) == ["vip_protection", "vip_protection_multi_scenario"]
     tasks = data["vip_protection"]
     assert set(tasks) == {g["task"] for g in result["groups"]}
     # de_a (2 seeds) then de_b (1 seed), pooled: seed_0 .. seed_2 in that order
@@ -343,4 +343,13 @@ def test_marl_eval_json_has_marl_evals_structure_and_the_run_files_numbers(tmp_p
         seeds = sum(len(json.load(open(os.path.join(p, "final_eval.json")))["global_return"]["per_seed"]) for p in g["runs"])
         assert len(tasks[g["task"]][g["label"].replace(",", ";")]) == seeds
     assert not any("," in name for algorithms in tasks.values() for name in algorithms)
+    # The multi-scenario runs per evaluated scenario, as Tables III-IV: the evaluation with the most episodes
+    # (street: 16, not 8), only where a run has one (MAUPG was evaluated on shopping_mall alone).
+    multi = data["vip_protection_multi_scenario"]
+    assert multi["street"] == {"de_maddpg+uvfa+td3+per": {
+        "seed_0": {"absolute_metrics": {"global_return": [-2.5], "local_return": [-0.1]}},
+        "seed_1": {"absolute_metrics": {"global_return": [-2.6], "local_return": [-0.2]}}}}
+    assert multi["shopping_mall"]["maddpg+uvfa"]["seed_1"] == {"absolute_metrics": {"global_return": [-7.0],
+                                                                                      "local_return": [-1.1]}}
+    assert set(multi) == {"shopping_mall", "street"}
     assert "[marl_eval.json](marl_eval.json)" in (tmp_path / "out" / "report.md").read_text()

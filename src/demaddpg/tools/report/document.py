@@ -45,7 +45,8 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
     if section is not None:
         lines += rliable_markdown(section, tables, config.rows)
     lines += ["## marl-eval", "", f"[{marl_eval.FILE}]({marl_eval.FILE}): every experiment's evaluation curve and "
-              "final evaluation per seed in the raw-data JSON of InstaDeep's marl-eval (`data_process_pipeline`).", ""]
+              "final evaluation per seed in the raw-data JSON of InstaDeep's marl-eval (`data_process_pipeline`); "
+              f"multi-scenario experiments also per evaluated scenario, as Tables III–IV (`{marl_eval.MULTI_ENV_NAME}`).", ""]
     lines += ["## Runs", ""] + md_table(
         ["experiment", "trained on", "seeds", "run directories"],
         [[g.label, g.task, str(sum(r.config.run.seeds for r in g.runs)),

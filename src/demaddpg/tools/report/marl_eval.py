@@ -17,6 +17,11 @@ and in absolute_metrics). absolute_metrics, the
 last key of a seed as marl-eval expects, is the final evaluation of that seed (final_eval.json, the
 numbers of Tables I–II). Non-finite values are written as null.
 
+Multi-scenario groups are also written per evaluated scenario, as Tables III–IV are, under the
+environment "vip_protection_multi_scenario": task_name the scenario, each seed only its
+"absolute_metrics" from that scenario's evaluation file (its curve is the mixture's, under the joined
+task above). A seed without that scenario's evaluation is left out.
+
 marl-eval aggregates only where every algorithm of an environment has the same tasks, seeds and
 steps; groups that differ in those are written as they are.
 """
@@ -32,6 +37,7 @@ from demaddpg.tools.report.runs import Group
 from demaddpg.training import rundir
 
 ENV_NAME = "vip_protection"
+MULTI_ENV_NAME = "vip_protection_multi_scenario"
 FILE = "marl_eval.json"
 
 
@@ -61,10 +67,19 @@ def algorithm_name(group: Group) -> str:
 def marl_eval_data(groups: list[Group]) -> dict:
     """The marl-eval raw-data dictionary of the groups (see the module's docstring)."""
     tasks: dict[str, dict] = {}
+    per_scenario: dict[str, dict] = {}
     for g in groups:
         seeds = [entry for run in g.runs for entry in run_seeds(run.path, run.final)]
         tasks.setdefault(g.task, {})[algorithm_name(g)] = {f"seed_{k}": entry for k, entry in enumerate(seeds)}
-    return {ENV_NAME: tasks}
+        if g.multi:
+            for scenario in g.config.scenario_list:
+                finals = [{"absolute_metrics": {m: [_value(v)] for m, v in zip(METRICS, values)}}
+                          for run in g.runs if scenario in run.per_scenario
+                          for values in zip(*(run.per_scenario[scenario][m]["per_seed"] for m in METRICS))]
+                if finals:
+                    per_scenario.setdefault(scenario, {})[algorithm_name(g)] = {
+                        f"seed_{k}": entry for k, entry in enumerate(finals)}
+    return {ENV_NAME: tasks, **({MULTI_ENV_NAME: per_scenario} if per_scenario else {})}
 
 
 def marl_eval_text(groups: list[Group]) -> str:
@@ -72,4 +87,4 @@ def marl_eval_text(groups: list[Group]) -> str:
     return json.dumps(marl_eval_data(groups), allow_nan=False) + "\n"
 
 
-__all__ = ["ENV_NAME", "FILE", "algorithm_name", "marl_eval_data", "marl_eval_text", "run_seeds"]
+__all__ = ["ENV_NAME", "FILE", "MULTI_ENV_NAME", "algorithm_name", "marl_eval_data", "marl_eval_text", "run_seeds"]
