@@ -105,9 +105,8 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
         for metric in METRICS:
             seen = {}
             for g in groups:
-                scenarios = g.config.scenario_list if g.multi else (g.config.scenario_label,)
                 for run in g.runs:
-                    files = [run.baselines.get(scenario, {}) for scenario in scenarios]
+                    files = [run.baselines.get(scenario, {}) for scenario in g.evaluated_scenarios]
                     if not all(policy in f for f in files):
                         continue
                     per_scenario = [f[policy][metric]["per_seed"] for f in files]

@@ -73,7 +73,7 @@ def marl_eval_data(groups: list[Group]) -> dict:
         tasks.setdefault(g.task, {})[algorithm_name(g)] = {f"seed_{k}": entry for k, entry in enumerate(seeds)}
         if g.multi:
             for scenario in g.config.scenario_list:
-                finals = [{"absolute_metrics": {m: [_value(v)] for m, v in zip(METRICS, values)}}
+                finals = [{"absolute_metrics": {m: [None if v is None else _value(v)] for m, v in zip(METRICS, values)}}
                           for run in g.runs if scenario in run.per_scenario
                           for values in zip(*(run.per_scenario[scenario][m]["per_seed"] for m in METRICS))]
                 if finals:

@@ -21,8 +21,7 @@ def baseline_rows(groups: list[Group]) -> list[dict]:
     file are left out of their row (`runs_without` counts them)."""
     rows = []
     for g in groups:
-        scenarios = g.config.scenario_list if g.multi else (g.config.scenario_label,)
-        for scenario in scenarios:
+        for scenario in g.evaluated_scenarios:
             files = [run.baselines[scenario] for run in g.runs if scenario in run.baselines]
             if not files:
                 continue

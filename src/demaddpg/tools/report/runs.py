@@ -164,6 +164,11 @@ class Group:
         """The task trained on (a multi-scenario run: the scenarios joined with +)."""
         return task_label(self.config)
 
+    @property
+    def evaluated_scenarios(self) -> tuple[str, ...]:
+        """The scenarios its baselines files are named by: each one trained on (a multi-scenario run), else its own."""
+        return self.config.scenario_list if self.multi else (self.config.scenario_label,)
+
     def final_scores(self, metric: str) -> np.ndarray:
         """[S] per-seed final evaluation of `metric`, every run's seeds in turn (NaN for a missing value)."""
         return as_floats([v for run in self.runs for v in run.final[metric]["per_seed"]])
