@@ -293,6 +293,42 @@ def test_two_multi_scenario_experiments_are_paired_on_each_scenario_they_were_bo
     assert "| de_maddpg+uvfa+td3+per | maddpg+uvfa | street | 2 |" in section
 
 
+def test_the_papers_claim_sets_each_de_maddpg_experiment_against_plain_maddpg_by_its_own_measure(tmp_path):
+    """(DE − MADDPG) / |DE| on the paired seeds' means, beside the paper's Table I / III values and measure;
+    MADDPG with an option (α 0.9) and DDPG are not the reference; the multi-scenario run is paired per scenario."""
+    root = tmp_path / "runs"
+    de = make_run(root, "de", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    maddpg = make_run(root, "maddpg", MADDPG.replace(seeds=2), [-4.5, -4.8], [-2.0, -1.0])
+    alpha = make_run(root, "alpha", MADDPG.replace(seeds=2, alpha=0.9), [-1.0, -1.0], [-5.0, -5.0])
+    ddpg = make_run(root, "ddpg", MADDPG.replace(seeds=2, algo="ddpg"), [-9.0, -9.0], [-5.0, -5.0])
+    noop = ([-5.2, -5.4], [-4.0, -4.0])
+    write_baselines(de, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": noop})
+    write_baselines(maddpg, "shopping_mall", 1000, {"learned": ([-4.5, -4.8], [-2.0, -1.0]), "noop": noop})
+    write_baselines(alpha, "shopping_mall", 1000, {"learned": ([-1.0, -1.0], [-5.0, -5.0]), "noop": noop})
+    write_baselines(ddpg, "shopping_mall", 1000, {"learned": ([-9.0, -9.0], [-5.0, -5.0]), "noop": noop})
+    multi_de = make_run(root, "multi/de", MULTI, [-3.0, -3.1], [-0.2, -0.3])
+    multi_ma = make_run(root, "multi/maupg", MULTI.replace(algo="maddpg", td3=False, per=False), [-5.0, -5.5], [-1.0, -1.1])
+    write_baselines(multi_de, "shopping_mall", 1000, {"learned": ([-4.0, -4.4], [-0.3, -0.5]), "noop": noop})
+    write_baselines(multi_ma, "shopping_mall", 1000, {"learned": ([-4.5, -4.6], [-1.0, -1.5]), "noop": noop})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    single, multi = result["claim"]
+    assert (single["task"], single["x"], single["y"]) == ("shopping_mall", "de_maddpg+td3+per", "maddpg")
+    assert single["seeds"] == [[0, 0], [0, 1]] and single["higher_in"] == 1
+    assert single["difference"]["per_seed"] == pytest.approx([0.5, -0.2])
+    assert (single["de_maddpg"], single["maddpg"]) == pytest.approx((-4.5, -4.65))
+    assert single["margin"] == pytest.approx(0.15 / 4.5)
+    assert single["paper"] == pytest.approx({"de_maddpg": -4.87, "maddpg": -7.59, "margin": (7.59 - 4.87) / 4.87})
+    assert (multi["task"], multi["x"], multi["y"]) == ("shopping_mall", "de_maddpg+uvfa+td3+per", "maddpg+uvfa")
+    assert multi["difference"]["per_seed"] == pytest.approx([0.5, 0.2]) and multi["higher_in"] == 2
+    assert multi["margin"] == pytest.approx((-4.2 + 4.55) / 4.2)
+    assert multi["paper"]["margin"] == pytest.approx((6.97 - 3.85) / 3.85)
+    section = open(tmp_path / "out" / "report.md").read().split("## The paper's claim")[1].split("\n## ")[0]
+    mean, half = t_interval([0.5, -0.2])
+    assert (f"| shopping_mall | de_maddpg+td3+per | 2 | -4.50 | -4.65 | {mean:.2f} ± {half:.2f} (overlaps 0) | 1 of 2 "
+            "| +3 % | -4.87 / -7.59 | +56 % |") in section
+    assert "| +8 % | -3.85 / -6.97 | +81 % |" in section
+
+
 def test_best_of_each_column_is_bold_beside_the_paper_value(runs, tmp_path):
     result = report_of(runs, tmp_path)
     with open(os.path.join(result["out"], "report.md")) as f:

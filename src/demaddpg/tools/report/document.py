@@ -8,6 +8,7 @@ import os
 from demaddpg.stats import rliable_modules
 from demaddpg.tools.report.aggregates import rliable_markdown, rliable_section
 from demaddpg.tools.report.alpha import alpha_markdown, alpha_rows, plot_alpha
+from demaddpg.tools.report.claim import claim_markdown, claim_rows
 from demaddpg.tools.report.config import ReportConfig, command_of, parse_formats, parse_pairs
 from demaddpg.tools.report.figures import PER_SEED_MAX, write_figures
 from demaddpg.tools.report import marl_eval
@@ -20,9 +21,10 @@ from demaddpg.training import rundir
 
 def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
                     baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict],
-                    alpha: list[dict] = ()) -> str:
-    """report.md: the tables, the figures (linked), the α question (where there is one), the paired
-    comparisons with the scripted baselines and between experiments, rliable's section, the runs read and the notes."""
+                    alpha: list[dict] = (), claim: list[dict] = ()) -> str:
+    """report.md: the tables, the paper's claim (DE-MADDPG against MADDPG per task), the figures (linked), the α
+    question (where there is one), the paired comparisons with the scripted baselines and between experiments,
+    rliable's section, the runs read and the notes."""
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
@@ -30,6 +32,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
              "## Tables (the paper's layout, our numbers beside the paper's)", ""]
     for table in tables:
         lines += table_markdown(table, config.rows)
+    lines += claim_markdown(list(claim))
     lines += ["## Learning curves", "",
               f"From metrics.csv ({source}). Thick: the mean over seeds; thin: each seed, for experiments of at most "
               f"{PER_SEED_MAX} seeds; band (more seeds): 95% bootstrap CI of the mean; grey: noop (dashed) and greedy "
@@ -81,14 +84,14 @@ def write_report(config: ReportConfig) -> dict:
     if config.rliable:
         section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
                    "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
-    baselines, paired = baseline_rows(groups), paired_rows(groups)
-    rundir.atomic_write(os.path.join(out, "report.md"),
-                        report_markdown(config, groups, tables, figures, baselines, section, notes, paired, alpha))
+    baselines, paired, claim = baseline_rows(groups), paired_rows(groups), claim_rows(groups, paper)
+    rundir.atomic_write(os.path.join(out, "report.md"), report_markdown(
+        config, groups, tables, figures, baselines, section, notes, paired, alpha, claim))
     if "tex" in formats:
         rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
     result = {"runs": config.runs, "out": out, "tables": [table_json(t) for t in tables],
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
-              "baselines": baselines, "paired": paired, "alpha": alpha, "marl_eval": marl_eval.FILE,
+              "baselines": baselines, "paired": paired, "claim": claim, "alpha": alpha, "marl_eval": marl_eval.FILE,
               "rliable": section, "notes": notes,
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
     rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))

@@ -96,7 +96,7 @@ def episode_axis(ax) -> None:
 def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int]]]:
     """policy -> metric -> (mean, seeds) of each scripted baseline in the groups' baselines files
     (`eval__<scenario>__<episodes>__baselines.json`; the same seed of the same episodes evaluated by
-    several runs, of any seed count (`paired._per_seed`), counts once). A multi-scenario group's level
+    several runs, of any seed count (`paired.seed_values`), counts once). A multi-scenario group's level
     is, per seed, the mean over the scenarios it trained on, which is what its curve's evaluation
     episodes, each drawing a scenario uniformly, expect; it needs a file on every one of them. Empty
     when no group has such files."""

@@ -111,7 +111,7 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
-def _per_seed(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, float]]:
+def seed_values(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, float]]:
     """(run seed, index) -> {metric: learned value, "noop"/"greedy": that baseline's global return} from
     the group's baselines files. Seed `index` of a run's key is `split(key(seed), seeds)[index]`, which
     JAX's partitionable Threefry (the default) draws independently of `seeds`: seed 1 of a 2-seed run
@@ -134,14 +134,19 @@ def same_episodes(x: dict[str, float], y: dict[str, float]) -> bool:
     return all(math.isclose(x[b], y[b], rel_tol=1e-6) for b in shared)
 
 
+def shared_seeds(xs: dict, ys: dict) -> list[tuple[int, int]]:
+    """The seed keys of two `seed_values` on which both played the same episodes, in order."""
+    return sorted(s for s in xs.keys() & ys.keys() if same_episodes(xs[s], ys[s]))
+
+
 def pair(x: Group, y: Group, scenario: str | None = None) -> dict | None:
     """x − y per seed where both played the same evaluation episodes of `scenario` (default: the one
     they trained on): the same seed key and the same noop return on them (noop's return depends on the
     episodes alone, so a different episode count or evaluation seed shows there; greedy's too, where both
     have it). {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
-    xs = _per_seed(x, scenario or x.config.scenario_label)
-    ys = _per_seed(y, scenario or y.config.scenario_label)
-    seeds = sorted(s for s in xs.keys() & ys.keys() if same_episodes(xs[s], ys[s]))
+    xs = seed_values(x, scenario or x.config.scenario_label)
+    ys = seed_values(y, scenario or y.config.scenario_label)
+    seeds = shared_seeds(xs, ys)
     if not seeds:
         return None
     return {"seeds": [list(s) for s in seeds],
@@ -189,4 +194,5 @@ def stat_text(stats: dict) -> str:
     return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
 
 
-__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "pair", "paired_markdown", "paired_rows", "stat_text"]
+__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "pair", "paired_markdown", "paired_rows", "same_episodes",
+           "seed_values", "shared_seeds", "stat_text"]
