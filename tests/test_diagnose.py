@@ -280,6 +280,7 @@ def test_baseline_agent_critics(tmp_path):
     assert arrays["grad_agent"][e, t, i] == pytest.approx(float(jnp.linalg.norm(jax.grad(q_i)(a[i]))), rel=1e-4)
 
 
+@pytest.mark.slow  # issue 20's research tools: 10-18 s each cold; the fast suite keeps their unit tests
 def test_the_blocked_head_is_ranked_against_the_true_blocked_threat():
     """`--global-heads threat`: diagnose also reads Q_g,1's head of T0 − T for the learned, greedy and noop
     joint actions, beside the true T0 − T one step after each (the same env key)."""

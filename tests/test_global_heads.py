@@ -113,6 +113,7 @@ def test_the_actors_climb_the_sum_of_the_heads():
         np.testing.assert_allclose(q_global[i], heads.sum(-1), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow  # issue 20's research tools: 10-18 s each cold; the fast suite keeps their unit tests
 def test_a_trainer_stores_the_blocked_threat_and_trains_both_heads():
     """Guided by the scripted blocker, the stored T0 − T is positive in some steps and never negative
     nor above T0 = (T0 − T) − r_g; the n-step sums hold it too."""

@@ -121,6 +121,7 @@ def test_the_smoothed_blocked_amount_matches_the_normal_law_on_a_hand_worked_sce
     assert float(smoothed_blocked(p, states, 1e-6, jax.random.key(0), samples=8)[0]) == pytest.approx(chance, rel=1e-5)
 
 
+@pytest.mark.slow  # issue 20's research tools: 10-18 s each cold; the fast suite keeps their unit tests
 def test_the_ceiling_falls_as_the_resolution_coarsens_and_is_exact_at_a_fine_one():
     from demaddpg.tools.research.probe import probe_states, resolution_ceiling
 
@@ -143,6 +144,7 @@ def test_the_probe_fits_the_entity_networks_and_reports_the_ceiling(tmp_path):
         run_probe(Probe(networks=("entity",), standardise=True, train_episodes=2, test_episodes=2))
 
 
+@pytest.mark.slow  # issue 20's research tools: 10-18 s each cold; the fast suite keeps their unit tests
 def test_the_probe_fits_the_line_of_sight_network():
     from demaddpg.algos.networks import LineOfSightCritic
     from demaddpg.envs import ObservationLayout
