@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from demaddpg.stats import ci_verdict, paired_stats
-from demaddpg.tools.report.paired import seed_values, shared_seeds, stat_text
+from demaddpg.tools.report.paired import shared_seeds, stat_text
 from demaddpg.tools.report.runs import Group, task_label
 from demaddpg.tools.report.tables import md_table
 
@@ -31,23 +31,23 @@ def claim_rows(groups: list[Group], paper: dict) -> list[dict]:
     for x in groups:
         if not x.variant.startswith("de_maddpg"):
             continue
+        table, paper_de = PAPER_DE[x.multi]
         references = [y for y in groups if y.multi == x.multi and y.task == x.task
                       and y.variant == PAPER_MADDPG[x.multi] and not y.options]
         for y in references:
             for scenario in x.evaluated_scenarios:
-                xs, ys = seed_values(x, scenario), seed_values(y, scenario)
-                seeds = shared_seeds(xs, ys)
+                seeds, xs, ys = shared_seeds(x, y, scenario)
                 if not seeds:
                     continue
                 de = np.array([xs[s]["global_return"] for s in seeds], np.float64)
                 maddpg = np.array([ys[s]["global_return"] for s in seeds], np.float64)
-                table, paper_de = PAPER_DE[x.multi]
                 task = task_label(x.config, scenario) if x.multi else x.task
-                theirs = (paper.get((table, scenario, paper_de)), paper.get((table, scenario, PAPER_MADDPG[x.multi])))
+                theirs_de = paper.get((table, scenario, paper_de))
+                theirs_maddpg = paper.get((table, scenario, PAPER_MADDPG[x.multi]))
                 paper_values = None
-                if task == scenario and None not in theirs:
-                    paper_values = {"de_maddpg": theirs[0][0], "maddpg": theirs[1][0],
-                                    "margin": margin(theirs[0][0], theirs[1][0])}
+                if task == scenario and theirs_de and theirs_maddpg:
+                    paper_values = {"de_maddpg": theirs_de[0], "maddpg": theirs_maddpg[0],
+                                    "margin": margin(theirs_de[0], theirs_maddpg[0])}
                 rows.append({"task": task, "x": x.label, "y": y.label, "seeds": [list(s) for s in seeds],
                              "de_maddpg": float(de.mean()), "maddpg": float(maddpg.mean()),
                              "difference": paired_stats(de, maddpg), "higher_in": int((de > maddpg).sum()),
@@ -59,7 +59,7 @@ def percent(value: float | None) -> str:
     return "" if value is None else f"{100 * value:+.0f} %"
 
 
-def claim_markdown(rows: list[dict]) -> list[str]:
+def claim_markdown(rows) -> list[str]:
     lines = ["## The paper's claim: DE-MADDPG against MADDPG, scene by scene", "",
              "The paper reports DE-MADDPG (TD3+PER) 55 %, 73 %, 61 % and 100 % better than MADDPG on Shopping Mall, "
              "Random Landmarks, Street and Pie-in-the-Face; its measure is (DE − MADDPG) / |DE| of Table I's global "

@@ -32,7 +32,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
              "## Tables (the paper's layout, our numbers beside the paper's)", ""]
     for table in tables:
         lines += table_markdown(table, config.rows)
-    lines += claim_markdown(list(claim))
+    lines += claim_markdown(claim)
     lines += ["## Learning curves", "",
               f"From metrics.csv ({source}). Thick: the mean over seeds; thin: each seed, for experiments of at most "
               f"{PER_SEED_MAX} seeds; band (more seeds): 95% bootstrap CI of the mean; grey: noop (dashed) and greedy "

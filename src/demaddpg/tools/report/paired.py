@@ -134,19 +134,20 @@ def same_episodes(x: dict[str, float], y: dict[str, float]) -> bool:
     return all(math.isclose(x[b], y[b], rel_tol=1e-6) for b in shared)
 
 
-def shared_seeds(xs: dict, ys: dict) -> list[tuple[int, int]]:
-    """The seed keys of two `seed_values` on which both played the same episodes, in order."""
-    return sorted(s for s in xs.keys() & ys.keys() if same_episodes(xs[s], ys[s]))
+def shared_seeds(x: Group, y: Group, scenario: str | None = None) -> tuple[list[tuple[int, int]], dict, dict]:
+    """(the seed keys on which x and y played the same evaluation episodes of `scenario` (default: the one
+    each trained on), in order; x's and y's `seed_values`). The same episodes: the same seed key and the same
+    noop return on them (noop's return depends on the episodes alone, so a different episode count or
+    evaluation seed shows there; greedy's too, where both have it)."""
+    xs = seed_values(x, scenario or x.config.scenario_label)
+    ys = seed_values(y, scenario or y.config.scenario_label)
+    return sorted(s for s in xs.keys() & ys.keys() if same_episodes(xs[s], ys[s])), xs, ys
 
 
 def pair(x: Group, y: Group, scenario: str | None = None) -> dict | None:
-    """x − y per seed where both played the same evaluation episodes of `scenario` (default: the one
-    they trained on): the same seed key and the same noop return on them (noop's return depends on the
-    episodes alone, so a different episode count or evaluation seed shows there; greedy's too, where both
-    have it). {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
-    xs = seed_values(x, scenario or x.config.scenario_label)
-    ys = seed_values(y, scenario or y.config.scenario_label)
-    seeds = shared_seeds(xs, ys)
+    """x − y per seed where both played the same evaluation episodes of `scenario` (`shared_seeds`):
+    {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
+    seeds, xs, ys = shared_seeds(x, y, scenario)
     if not seeds:
         return None
     return {"seeds": [list(s) for s in seeds],
