@@ -41,7 +41,7 @@ NO_RANGE_TRAIN = {"td3", "per", "uvfa", "exploration", "action_space", "schedule
 """Fields whose type is all there is to check (flags, choices, the own-env path checked where imported)."""
 OUT_OF_RANGE_TRAIN = {
     "algo": "td4", "scenario": "mall", "scenarios": "street,moon", "preset": "fast", "episode_steps": 0,
-    "seed": -1, "seeds": 0, "episodes": 0, "num_envs": 0, "buffer_size": 0, "batch_size": 0, "gamma": 1.5,
+    "seed": -1, "seeds": 0, "checkpoint_every": 0, "episodes": 0, "num_envs": 0, "buffer_size": 0, "batch_size": 0, "gamma": 1.5,
     "tau": 0.0, "actor_lr": -1.0, "critic_lr": 0.0, "grad_clip": 0.0, "hidden": (64, 0),
     "exploration_noise": -1.0, "guided_fraction": 1.5, "action_repeat": 0, "ou_theta": -0.1,
     "target_noise": -0.2, "target_noise_clip": -0.5, "train_every": 0, "global_updates": 0, "local_updates": 0,

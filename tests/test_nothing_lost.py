@@ -350,7 +350,7 @@ def test_a_run_can_finish_with_fewer_final_evaluation_episodes_and_says_so(tmp_p
         main(["train", "--resume", run, "--final-eval-episodes", str(10**9)])
     assert rundir.read_config(run).evaluation.final_eval_episodes == TINY.evaluation.final_eval_episodes
     main(["train", "--resume", run, "--final-eval-episodes", "2"])
-    assert "now ends with 2 final-evaluation episodes" in capsys.readouterr().out
+    assert "now runs with final_eval_episodes 2 instead of" in capsys.readouterr().out
     assert rundir.read_config(run).evaluation.final_eval_episodes == 2
     assert json.load(open(os.path.join(run, rundir.FINAL_EVAL)))["episodes"] == 2
 

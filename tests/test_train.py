@@ -15,6 +15,7 @@ from demaddpg.training import TrainConfig, train_config, make_trainer, resolve, 
 from demaddpg.training.evaluation import evaluate_run
 from demaddpg.training.loop import load_checkpoint, load_run_learner
 from demaddpg.training.rundir import config_from_json, is_finished, metric_rows, summary_stats
+from demaddpg.training.rundir import read_config as rundir_config
 from demaddpg.training.schedule import make_plan
 
 TINY = train_config(
@@ -349,3 +350,47 @@ def test_ou_exploration_noise_follows_its_recursion_and_gaussian_is_fresh_each_s
                                rtol=1e-5, atol=1e-6)
     uniform, _, _ = explore(trainer.spec, config, actors, obs, key, True, noise)
     assert np.all(np.abs(uniform) <= 1) and not np.allclose(uniform, np.clip(policy + noise, -1, 1))
+
+
+@pytest.mark.slow
+def test_checkpoint_every_k_chunks_records_nothing_the_checkpoint_lacks_and_resumes_exactly(tmp_path, capsys,
+                                                                                         monkeypatch):
+    from demaddpg.training import loop
+
+    config = RESUME.replace(run_root=str(tmp_path), checkpoint_every=2)  # 3 chunks: checkpoints after 2 and 3
+    calls = []
+
+    def interrupt_at(n):
+        def metric_rows_then_interrupt(*args):
+            calls.append(1)
+            if len(calls) == n:
+                raise KeyboardInterrupt
+            return metric_rows(*args)
+        return metric_rows_then_interrupt
+
+    # Interrupted in chunk 2: chunk 1 recorded nothing (no checkpoint, no metrics.csv), so no directory is left.
+    monkeypatch.setattr(loop.rundir, "metric_rows", interrupt_at(2))
+    with pytest.raises(KeyboardInterrupt):
+        train_run(config)
+    assert os.listdir(tmp_path) == []
+    # Interrupted in chunk 3: the checkpoint and metrics.csv are chunk 2's.
+    calls.clear()
+    monkeypatch.setattr(loop.rundir, "metric_rows", interrupt_at(3))
+    with pytest.raises(KeyboardInterrupt):
+        train_run(config)
+    (run_dir,) = [os.path.join(tmp_path, name) for name in os.listdir(tmp_path)]
+    trainer = make_trainer(config)
+    assert load_checkpoint(run_dir, trainer)[0].chunks_done == 2
+    assert [int(r["episode"]) for r in _csv_rows(run_dir)] == [4, 4, 8, 8]
+    monkeypatch.setattr(loop.rundir, "metric_rows", metric_rows)
+
+    capsys.readouterr()
+    main(["train", "--resume", run_dir, "--checkpoint-every", "1", "--no-progress"])
+    assert "checkpoint_every 1 instead of 2" in capsys.readouterr().out
+    assert rundir_config(run_dir).run.checkpoint_every == 1 and is_finished(run_dir)
+    whole = train(trainer, jax.random.key(config.run.seed))
+    assert [(int(r["seed"]), int(r["episode"])) for r in _csv_rows(run_dir)] == [(0, 4), (1, 4), (0, 8), (1, 8), (0, 12), (1, 12)]
+    with open(os.path.join(run_dir, "final_eval.json")) as f:
+        final = json.load(f)
+    for name, values in whole.final_eval.items():
+        assert final[name]["per_seed"] == values.astype(np.float64).tolist()

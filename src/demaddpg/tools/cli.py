@@ -41,9 +41,9 @@ def _preset_from_args(args: list[str]) -> TrainConfig:
     return PRESETS["default"]
 
 
-RESUME_OVERRIDABLE = ("progress", "final_eval_episodes")
+RESUME_OVERRIDABLE = ("progress", "final_eval_episodes", "checkpoint_every")
 """Options a resumed run may change: they do not affect what it computes before its final evaluation (a new
-final-evaluation size is recorded in config.json, so it says what ran)."""
+final-evaluation size or checkpoint interval is recorded in config.json, so it says what ran)."""
 
 
 def _given_fields(args: list[str]) -> set[str]:
@@ -74,6 +74,20 @@ def _check_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) -> 
                          + "\n  ".join(clashes))
 
 
+def _record_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) -> None:
+    """Record in the run's config.json the resume-overridable options the command line changes."""
+    from demaddpg.training.rundir import read_config, set_run_options
+
+    saved = read_config(run_dir)
+    changed = {name: asked.option(name) for name in ("final_eval_episodes", "checkpoint_every")
+               if name in given and asked.option(name) != saved.option(name)}
+    if changed:
+        set_run_options(run_dir, **changed)
+        print(f"note: {run_dir} now runs with " + ", ".join(
+            f"{name} {value} instead of {saved.option(name)}" for name, value in changed.items())
+            + " (recorded in its config.json)")
+
+
 TRAIN_OPTIONS = Annotated[tyro.conf.OmitArgPrefixes[TrainConfig], tyro.conf.arg(name="")]
 """`train`'s options: TrainConfig's groups, each option a flag without its group's prefix (`--actor-lr`)."""
 
@@ -88,11 +102,11 @@ def _train_command(default: TrainConfig, args: list[str]):
         """Train an algorithm on a scenario, or on an own PettingZoo env (--env), and write its run directory.
 
         A checkpoint of the complete training state is written after every chunk (eval_every
-        episodes); `demaddpg train --resume RUN_DIR` continues an interrupted run from it with the
-        run's own config.json, and the result equals an uninterrupted run's.
+        episodes; every --checkpoint-every chunks); `demaddpg train --resume RUN_DIR` continues an
+        interrupted run from it with the run's own config.json, and the result equals an uninterrupted run's.
 
         Args:
-            resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress). A finished run (final_eval.json present) is left as it is; one with metrics but no loadable checkpoint is refused (see --restart).
+            resume: Continue the interrupted run in this run directory from its last checkpoint, with the config saved there; other options may be given only if they agree with it (except --progress/--no-progress, --final-eval-episodes and --checkpoint-every, which are recorded in its config.json). A finished run (final_eval.json present) is left as it is; one with metrics but no loadable checkpoint is refused (see --restart).
             restart: With --resume: train the run again from episode 0 with its config, moving its earlier files (metrics, checkpoint, TensorBoard) into RUN/set_aside/<time>/.
             max_chunks: Stop after this many chunks (of eval_every episodes) in this invocation, leaving a checkpoint to continue with --resume.
         """
@@ -112,14 +126,8 @@ def _train_command(default: TrainConfig, args: list[str]):
                 print(f"{resume} is already finished (final_eval.json exists); nothing to resume")
                 return
             progress = config.run.progress if "progress" in given else None
-            if "final_eval_episodes" in given and not is_finished(resume) and not is_policy_directory(resume):
-                from demaddpg.training.rundir import read_config, set_final_eval_episodes
-
-                before = read_config(resume).evaluation.final_eval_episodes
-                if config.evaluation.final_eval_episodes != before:
-                    set_final_eval_episodes(resume, config.evaluation.final_eval_episodes)
-                    print(f"note: {resume} now ends with {config.evaluation.final_eval_episodes} final-evaluation "
-                          f"episodes per seed instead of {before} (recorded in its config.json)")
+            if not is_finished(resume) and not is_policy_directory(resume):
+                _record_resume_options(resume, config, given)
             print(resume_run(resume, max_chunks=max_chunks, progress_bar=progress, restart=restart))
         except ValueError as error:
             raise SystemExit(f"error: {error}")

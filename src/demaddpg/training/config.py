@@ -43,6 +43,8 @@ class RunOptions:
     """Directory under which the run directory is created."""
     progress: bool = True
     """Show a progress bar."""
+    checkpoint_every: int = 1
+    """Chunks between two checkpoints of the complete training state (1: after every chunk); the last chunk, and the last of a --max-chunks stop, are always checkpointed. An interrupted run resumes from its last checkpoint and repeats the chunks after it bit-exactly, so larger values trade at most checkpoint_every − 1 chunks of rework for less time writing a buffer that grows with the budget."""
 
 
 @dataclass(frozen=True)
@@ -302,7 +304,7 @@ OPTION_RULES: dict[str, Rule] = {
     "per_eps": POSITIVE, "learning_starts": COUNT, "eval_every": COUNT, "eval_episodes": EVAL_EPISODES,
     "final_eval_episodes": EVAL_EPISODES, "num_guards": at_least(1), "num_bystanders": COUNT, "occlusion": ANY,
     "alpha": UNIT, "env_overrides": ANY, "run_root": Rule("a non-empty path", lambda v: bool(v.strip())),
-    "progress": ANY,
+    "progress": ANY, "checkpoint_every": COUNT,
 }
 """What each option allows beyond its type (a Literal's type is its choices), by flat name: learning rates, the
 gradient clip and PER's epsilon > 0; noise scales, weights and exponents >= 0; probabilities, γ, θ and β in

@@ -4,7 +4,8 @@
 `final_eval`) with the JAX collector, or with the host collector for an own PettingZoo env
 (`config.task.env = "package.module:factory"`, or `env_fn=`). `train(trainer, key)` runs them;
 `train_run` / `resume_run` do the same inside a SPEC §3 run directory, checkpointing after every
-chunk, so an interrupted run continues where it stopped and ends where an uninterrupted run ends.
+chunk (or every `checkpoint_every` chunks), so an interrupted run continues from its last checkpoint and
+ends where an uninterrupted run ends.
 """
 
 from __future__ import annotations
@@ -253,11 +254,12 @@ def _continue(run_dir: str, env_fn, max_chunks: int | None, progress_bar: bool |
 
 def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[dict], elapsed: float,
            max_chunks: int | None) -> None:
-    """Train from `start`, checkpointing after every chunk, and finish the run directory when done.
+    """Train from `start`, checkpointing every `checkpoint_every` chunks, and finish the run directory when done.
 
-    After each chunk the checkpoint is written first, then metrics.csv, then TensorBoard: an
-    interruption between them loses at most that chunk's TensorBoard points, and metrics.csv is
-    always rewritten from the checkpoint's rows, so a resumed run never duplicates a row.
+    At a checkpoint the checkpoint is written first, then metrics.csv, then the TensorBoard points of the
+    chunks since the last one: an interruption between them loses at most those points, and metrics.csv
+    is always rewritten from the checkpoint's rows, so a resumed run never duplicates a row or a point,
+    and nothing is recorded that the checkpoint does not hold.
     """
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
@@ -276,14 +278,21 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
     bar = tqdm(total=total_episodes, initial=plan.episodes_done(plan.segments_before(done)), unit="ep",
                disable=not config.run.progress, desc=config.algo_label)
 
+    last = plan.num_chunks if max_chunks is None else min(plan.num_chunks, done + max_chunks)
+    unlogged: list[dict] = []  # the chunks' metrics since the last checkpoint, for TensorBoard
+
     def on_chunk(metrics: dict, progress: Progress) -> None:
         wall = elapsed + time.time() - begin
         episode = int(metrics["episode"][0])
         rows.extend(rundir.metric_rows(metrics, config.run.seeds, wall))
-        rundir.atomic_write(os.path.join(run_dir, rundir.CHECKPOINT),
-                            rundir.checkpoint_bytes(progress.state, progress.chunks_done, progress.history, rows, wall))
-        rundir.write_metrics_csv(metrics_path, rows)
-        rundir.log_scalars(writer, metrics, config.run.seeds, episode)
+        unlogged.append(metrics)
+        if progress.chunks_done % config.run.checkpoint_every == 0 or progress.chunks_done == last:
+            rundir.atomic_write(os.path.join(run_dir, rundir.CHECKPOINT), rundir.checkpoint_bytes(
+                progress.state, progress.chunks_done, progress.history, rows, wall))
+            rundir.write_metrics_csv(metrics_path, rows)
+            for logged in unlogged:
+                rundir.log_scalars(writer, logged, config.run.seeds, int(logged["episode"][0]))
+            unlogged.clear()
         steps = (int(metrics["env_steps"][0]) - plan.segments_before(done) * plan.segment_transitions) * config.run.seeds
         bar.update(episode - bar.n)
         bar.set_postfix({"steps/s": f"{steps / max(time.time() - begin, 1e-9):.0f}",

@@ -154,15 +154,17 @@ def config_from_dict(raw, check: bool = True) -> TrainConfig:
     return config
 
 
-def set_final_eval_episodes(run_dir: str, episodes: int) -> None:
-    """Record a new final-evaluation size in an unfinished run's config.json (it changes nothing the run computed
-    before its final evaluation, so a run that could not finish that evaluation can finish with fewer episodes)."""
-    from demaddpg.validation import EVAL_EPISODES
+def set_run_options(run_dir: str, **options) -> None:
+    """Record new values of options that change nothing a run computed before its final evaluation
+    (`final_eval_episodes`, `checkpoint_every`) in an unfinished run's config.json, each checked (ValueError)."""
+    from demaddpg.training.config import check_config
 
-    if not isinstance(episodes, int) or not EVAL_EPISODES.test(episodes):
-        raise ValueError(f"final_eval_episodes must be {EVAL_EPISODES.allowed}, got {episodes!r}")
-    config = read_config(run_dir)
-    atomic_write(os.path.join(run_dir, CONFIG), config_to_json(config.replace(final_eval_episodes=episodes)))
+    allowed = {"final_eval_episodes", "checkpoint_every"}
+    if not set(options) <= allowed:
+        raise ValueError(f"only {sorted(allowed)} may change in a run's config.json, not {sorted(set(options) - allowed)}")
+    config = read_config(run_dir).replace(**options)
+    check_config(config)
+    atomic_write(os.path.join(run_dir, CONFIG), config_to_json(config))
 
 
 def read_config(run_dir: str) -> TrainConfig:
