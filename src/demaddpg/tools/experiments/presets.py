@@ -195,6 +195,17 @@ PROTECT_WEIGHT3 = Variant("protect+weight3", PROTECT.overrides + (("global_weigh
 PARETO_VARIANTS = ALPHA_VARIANTS + (PROTECT, PROTECT_WEIGHT3, PROTECT_WEIGHT9)
 """Issue 33's two fronts: the MADDPG family over α (default, 0.25, 0.5, 0.9) and the DE-MADDPG family (protect's
 options) over `--global-weight` 1, 3, 9."""
+LOCAL_FLOORS = {"shopping_mall": -3.9, "random_landmarks": -6.0, "street": -14.0, "random_landmarks_reference": -24.0}
+"""Each scene's floor of the constrained runs: noop's local return there (1 000 evaluation episodes per seed in the
+committed cells' `eval__*__baselines.json`: −3.89 to −4.05 on Shopping Mall, −5.92 to −6.31 on random layouts,
+−13.4 to −14.5 on Street, −24.0 on the reference scene), so that holding it is doing no worse than standing still."""
+PROTECT_CONSTRAINED = Variant("protect+local_floor", PROTECT.overrides)
+"""protect whose critics' weight is a Lagrange multiplier holding the local return at the scene's floor
+(`--local-constraint`, the floor set by the scene: LOCAL_FLOORS)."""
+CONSTRAINED_SCENES = tuple(
+    Scene(name, (REFERENCE_SCENE.overrides if name == REFERENCE_SCENE.name else ()) + (("local_constraint", floor),))
+    for name, floor in LOCAL_FLOORS.items())
+"""The four scenes of the constrained runs, each carrying its floor."""
 PROTECT_UVFA = Variant("protect+uvfa", PROTECT.overrides[:3] + (("uvfa", True),) + PROTECT.overrides[4:])
 """DE-MAUPG (TD3+PER) with protect's n-step (n = 5) global targets and clipped local targets."""
 
@@ -264,6 +275,12 @@ PRESETS: dict[str, SweepPreset] = {
                     "and the reference scene, 2 seeds, the paper's budget, each cell beside the scripted baselines",
                     PARETO_VARIANTS, ("shopping_mall", "random_landmarks", "street", "random_landmarks_reference"),
                     seeds=2, base=PAPER_BASE, scenes=(REFERENCE_SCENE,), evaluate_baselines=True),
+        SweepPreset("constrained", "DE-MADDPG with the band as a constraint: protect whose actors maximise the "
+                    "global critic subject to the local return staying at or above noop's on each scene "
+                    "(--local-constraint, the critics' weight a Lagrange multiplier adapted online) on Shopping Mall, "
+                    "random layouts, Street and the reference scene, 4 seeds, the paper's budget, each cell beside the "
+                    "scripted baselines", (PROTECT_CONSTRAINED,), tuple(LOCAL_FLOORS), seeds=4, base=PAPER_BASE,
+                    scenes=CONSTRAINED_SCENES, evaluate_baselines=True),
         SweepPreset("mpe", "the learners on the field's tasks: DDPG, MADDPG, MATD3 and DE-MADDPG (TD3+PER, also with "
                     "n-step global targets) on JaxMARL's MPE simple_spread (continuous, discrete), speaker_listener "
                     "(discrete) and adversary (continuous), 5 seeds, openai/maddpg's protocol (60 000 episodes), each "
@@ -297,5 +314,5 @@ PRESETS: dict[str, SweepPreset] = {
 """The presets `demaddpg sweep --preset` knows (`--list` shows them)."""
 
 
-__all__ = ["ALPHAS", "ALPHA_VARIANTS", "BLOCKING_BASE", "PROTECT_LOS", "MPE_BASE", "MPE_SCENES", "MPE_VARIANTS", "PARETO_VARIANTS", "PROTECT_UVFA", "PROTECT_WEIGHT3", "FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
+__all__ = ["ALPHAS", "ALPHA_VARIANTS", "BLOCKING_BASE", "CONSTRAINED_SCENES", "LOCAL_FLOORS", "PROTECT_CONSTRAINED", "PROTECT_LOS", "MPE_BASE", "MPE_SCENES", "MPE_VARIANTS", "PARETO_VARIANTS", "PROTECT_UVFA", "PROTECT_WEIGHT3", "FIDELITY_ALGOS", "FIDELITY_OPTIONS", "FIDELITY_SCENARIOS", "PRESETS", "PROTECT", "Scene", "SweepPreset",
            "Variant", "algorithm", "fidelity_preset", "fidelity_variant"]
