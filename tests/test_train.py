@@ -14,7 +14,7 @@ from demaddpg.tools.cli import main
 from demaddpg.training import TrainConfig, train_config, make_trainer, resolve, resume_run, train, train_run
 from demaddpg.training.evaluation import evaluate_run
 from demaddpg.training.loop import load_checkpoint, load_run_learner
-from demaddpg.training.rundir import config_from_json, is_finished, metric_rows, summary_stats
+from demaddpg.training.rundir import config_from_json, config_to_json, is_finished, metric_rows, summary_stats
 from demaddpg.training.rundir import read_config as rundir_config
 from demaddpg.training.schedule import make_plan
 
@@ -188,6 +188,25 @@ def test_run_directory_and_evaluate(tmp_path, capsys):
         unprotected, residual = (np.array(summary[m]["per_seed"]) for m in ("unprotected_threat", "residual_threat"))
         assert np.all(unprotected >= residual - 1e-7)
         np.testing.assert_allclose(np.array(summary["global_return"]["per_seed"]), -25 * residual, rtol=1e-4)
+
+    # Several runs of one experiment pool over all their seeds (here the same run twice: 4 seeds, each twice).
+    capsys.readouterr()
+    main(["evaluate", run_dir, run_dir, "--episodes", "4", "--baselines", "--json"])
+    pooled = json.loads(capsys.readouterr().out)
+    assert pooled["seeds"] == 4 and pooled["run_dir"] == [run_dir, run_dir]
+    for metric in ("global_return", "local_return"):
+        learned = np.array(out["policies"]["learned"][metric]["per_seed"] * 2)
+        np.testing.assert_allclose(pooled["policies"]["learned"][metric]["ci95"],
+                                   stats.t.ppf(0.975, 3) * learned.std(ddof=1) / 2, rtol=1e-5, atol=1e-7)
+        diff = learned - np.array(out["policies"]["greedy"][metric]["per_seed"] * 2)
+        np.testing.assert_allclose(pooled["paired"]["greedy"][metric]["mean"], diff.mean(), rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(pooled["paired"]["greedy"][metric]["ci95"],
+                                   stats.t.ppf(0.975, 3) * diff.std(ddof=1) / 2, rtol=1e-4, atol=1e-7)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "config.json").write_text(config_to_json(resolve(config.replace(algo="maddpg", td3=False, per=False))))
+    with pytest.raises(SystemExit, match="they are different experiments .they differ in algo, td3, per"):
+        main(["evaluate", run_dir, str(other), "--episodes", "4"])
 
     from PIL import Image
 

@@ -135,24 +135,35 @@ def _train_command(default: TrainConfig, args: list[str]):
     return train
 
 
-def evaluate(run_dir: tyro.conf.Positional[str], episodes: int = 1000, scenario: str | None = None, seed: int = 0,
-             baselines: bool = False, json: bool = False) -> None:
-    """Evaluate a run's deterministic policies on held-out keys (mean ± 95% CI over seeds).
+def evaluate(run_dirs: tyro.conf.Positional[tuple[str, ...]], episodes: int = 1000, scenario: str | None = None,
+             seed: int = 0, baselines: bool = False, json: bool = False) -> None:
+    """Evaluate a run's deterministic policies on held-out keys (mean ± 95% CI over seeds); given several runs of one
+    experiment (the same config, other run seeds), each is evaluated and written as alone, then pooled over all
+    their seeds.
 
     Args:
-        run_dir: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`).
+        run_dirs: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`); several: runs of the same experiment, pooled.
         episodes: Episodes per seed.
         scenario: Evaluate on this scenario instead of the one trained on.
         seed: Selects the held-out evaluation keys.
         baselines: Also play noop, random and greedy on the same episode keys, with paired differences (learned − baseline) and their 95% CI.
-        json: Print one JSON object instead of the table.
+        json: Print one JSON object instead of the table (the pooled one for several runs).
     """
     import json as json_module
 
-    from demaddpg.training.evaluation import evaluate_run, format_result
+    from demaddpg.training.evaluation import check_same_experiment, evaluate_run, format_result, pool_results
 
+    if not run_dirs:
+        raise SystemExit("error: give a run directory (or several runs of one experiment) to evaluate")
     try:
-        result = evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed, baselines=baselines)
+        if len(run_dirs) > 1:
+            check_same_experiment(list(run_dirs))
+        results = [evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed, baselines=baselines)
+                   for run_dir in run_dirs]
+        if len(results) > 1 and not json:
+            for result in results:
+                print(f"{result['run_dir']}:\n{format_result(result)}\n")
+        result = results[0] if len(results) == 1 else pool_results(results)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
     print(json_module.dumps(result) if json else format_result(result))

@@ -128,6 +128,57 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
     return result
 
 
+POOLED_FIELDS = ("algo", "trained_on", "scenario", "episodes", "seed")
+"""What the results pooled by `pool_results` must share: one experiment, evaluated alike."""
+
+
+def check_same_experiment(run_dirs: list[str]) -> None:
+    """ValueError naming the options in which the runs differ, beyond how they were run (run seed, number of
+    seeds, run root, progress bar, checkpoint interval, final-evaluation size)."""
+    neutral = dict(seed=0, seeds=1, run_root="runs", progress=False, checkpoint_every=1, final_eval_episodes=1)
+    configs = [rundir.read_config(d) for d in run_dirs]
+    first = configs[0].replace(**neutral)
+    for run_dir, config in zip(run_dirs[1:], configs[1:]):
+        other = config.replace(**neutral)
+        if other != first:
+            from demaddpg.training.config import OPTIONS
+
+            differ = [name for name in OPTIONS if first.option(name) != other.option(name)]
+            raise ValueError(f"cannot pool {run_dirs[0]} and {run_dir}: they are different experiments "
+                             f"(they differ in {', '.join(differ)})")
+
+
+def pool_results(results: list[dict]) -> dict:
+    """One result over every seed of several `evaluate_run` results of the same experiment (run directories of
+    one config trained with different run seeds): each policy's per-seed means concatenated, mean ± 95% CI over
+    all seeds, and the paired differences from the per-seed differences of the policies' per-seed means (equal to
+    the per-seed means of the per-episode differences, the episodes of a seed being the same for every policy)."""
+    if len(results) < 2:
+        raise ValueError(f"pooling needs at least two results, got {len(results)}")
+    for name in POOLED_FIELDS:
+        values = [r[name] for r in results]
+        if len(set(map(str, values))) > 1:
+            raise ValueError(f"cannot pool runs that differ in {name}: " + ", ".join(
+                f"{r['run_dir']}: {r[name]!r}" for r in results))
+    policies = [set(r["policies"]) for r in results]
+    if any(p != policies[0] for p in policies):
+        raise ValueError("cannot pool runs evaluated with different policies (give --baselines to all or none)")
+    concat = lambda policy, metric: [v for r in results for v in r["policies"][policy][metric]["per_seed"]]
+    pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, "run_dir": [r["run_dir"] for r in results],
+              "seeds": sum(r["seeds"] for r in results), "seed_indices": [r["seed_indices"] for r in results]}
+    metrics = list(results[0]["policies"]["learned"])
+    pooled["policies"] = {policy: {m: rundir.summary_stats(concat(policy, m)) for m in metrics}
+                          for policy in results[0]["policies"]}
+    if "paired" in results[0]:
+        pooled["paired"] = {}
+        for name in results[0]["paired"]:
+            diffs = {m: np.asarray(concat("learned", m), np.float64) - np.asarray(concat(name, m), np.float64)
+                     for m in metrics}
+            pooled["paired"][name] = {m: {"mean": float(d.mean()), "ci95": _ci95(d)} for m, d in diffs.items()}
+            pooled["paired"][name]["ci_over"] = "seeds"
+    return pooled
+
+
 def _cell(stats: dict, digits: int) -> str:
     if stats["mean"] is None:
         return "n/a"
@@ -138,8 +189,9 @@ def _cell(stats: dict, digits: int) -> str:
 def format_result(result: dict) -> str:
     """A table: one row per policy, and learned − baseline paired differences."""
     ci = "over seeds" if result["seeds"] >= 2 else "one seed: CI over episodes for paired differences only"
+    runs = "" if isinstance(result["run_dir"], str) else f", pooled over {len(result['run_dir'])} runs"
     lines = [f"{result['algo']} trained on {result['trained_on']}, evaluated on {result['scenario']} "
-             f"({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI {ci})"]
+             f"({result['episodes']} episodes x {result['seeds']} seeds{runs}; ± 95% CI {ci})"]
     metrics = [m for m in BUILT_IN_METRICS if m in result["policies"]["learned"]]
     digits = lambda m: 4 if m.endswith("threat") else 3
     lines.append(f"  {'policy':10s} " + " ".join(f"{m.replace('_', ' '):>22s}" for m in metrics))
