@@ -104,3 +104,21 @@ def test_a_task_with_one_family_only_has_no_front_section(tmp_path):
     make_run(root, "b", MADDPG.replace(seeds=2, alpha=0.9), [-0.5, -0.6], [-5.0, -5.2])
     result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
     assert result["pareto"] == [] and "Both returns at once" not in open(tmp_path / "out" / "report.md").read()
+
+
+def test_a_constrained_run_is_a_point_of_the_de_maddpg_family_named_by_its_floor(tmp_path):
+    root = tmp_path / "runs"
+    _write(root)
+    g, l = [-0.70, -0.72], [-3.5, -3.7]
+    path = make_run(root, "floor", PROTECT.replace(local_constraint=-3.9), g, l)
+    write_baselines(path, "shopping_mall", 1000, {"learned": (g, l), "noop": NOOP, "greedy": GREEDY})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))["pareto"]
+    label = "de_maddpg+td3+per [clip_local_targets=True, global_n_step=5, local_constraint=-3.9]"
+    (constrained,) = [p for p in row["points"] if p["label"] == label]
+    # Between weight 1 (−0.995, −0.06) and weight 9 (−0.61, −4.3), beaten by neither on both means: on the front.
+    assert (constrained["family"], constrained["setting"], constrained["on_front"]) == ("de_maddpg", "local ≥ -3.9", True)
+    # α 0.9 (−0.475, −5.7) minus it, paired per seed: global +0.25, +0.22 (above), local −2.3, −1.9 (below): neither.
+    d = row["versus"]["maddpg [alpha=0.9]"][label]
+    assert d["paired"] and d["verdict"] == "neither"
+    assert d["metrics"]["global_return"]["mean"] == pytest.approx(0.235)
+    assert d["metrics"]["local_return"]["mean"] == pytest.approx(-2.1)
