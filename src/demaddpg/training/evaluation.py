@@ -155,6 +155,7 @@ def pool_results(results: list[dict]) -> dict:
     the per-seed means of the per-episode differences, the episodes of a seed being the same for every policy)."""
     if len(results) < 2:
         raise ValueError(f"pooling needs at least two results, got {len(results)}")
+    results = [{"seed": 0, **r} for r in results]  # files written before `--seed` evaluated on seed 0's keys
     for name in POOLED_FIELDS:
         values = [r[name] for r in results]
         if len(set(map(str, values))) > 1:
@@ -165,7 +166,7 @@ def pool_results(results: list[dict]) -> dict:
         raise ValueError("cannot pool runs evaluated with different policies (give --baselines to all or none)")
     concat = lambda policy, metric: [v for r in results for v in r["policies"][policy][metric]["per_seed"]]
     pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, "run_dir": [r["run_dir"] for r in results],
-              "seeds": sum(r["seeds"] for r in results), "seed_indices": [r["seed_indices"] for r in results]}
+              "seeds": sum(r["seeds"] for r in results), "seed_indices": [r.get("seed_indices", list(range(r["seeds"]))) for r in results]}
     metrics = list(results[0]["policies"]["learned"])
     pooled["policies"] = {policy: {m: rundir.summary_stats(concat(policy, m)) for m in metrics}
                           for policy in results[0]["policies"]}
