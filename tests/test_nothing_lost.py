@@ -183,7 +183,7 @@ def test_the_command_line_turns_os_errors_and_ctrl_c_into_one_line(tmp_path, mon
     (["train", "--algo", "foo"], "error: Invalid choice: invalid choice 'foo' for argument '--algo'. Expected one of "
                                  "('ddpg', 'maddpg', 'matd3', 'de_maddpg')."),
     (["sweep", "--status"], "error: Missing argument: Missing value for argument '--status'. Expected 1 values."),
-    (["evaluate", "a", "b"], "error: Unrecognized options: b"),
+    (["export", "a", "b", "c"], "error: Unrecognized options: c"),
     (["nope"], "error: Unrecognized options: nope; Available subcommands: train, evaluate, export,"),
 ])
 def test_a_usage_error_is_one_line_with_exit_2_and_nothing_runs(args, expected, capsys, monkeypatch):
