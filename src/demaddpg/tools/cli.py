@@ -19,7 +19,7 @@ from demaddpg.tools.experiments.options import SweepOptions
 from demaddpg.tools.params import Params
 from demaddpg.tools.report.config import ReportConfig
 from demaddpg.tools.research.probe import Probe
-from demaddpg.training.config import OPTIONS, PRESETS, TrainConfig
+from demaddpg.training.config import OPTIONS, PRESETS, RECORDABLE_OPTIONS, TrainConfig
 
 
 def _preset_from_args(args: list[str]) -> TrainConfig:
@@ -41,7 +41,7 @@ def _preset_from_args(args: list[str]) -> TrainConfig:
     return PRESETS["default"]
 
 
-RESUME_OVERRIDABLE = ("progress", "final_eval_episodes", "checkpoint_every")
+RESUME_OVERRIDABLE = ("progress",) + RECORDABLE_OPTIONS
 """Options a resumed run may change: they do not affect what it computes before its final evaluation (a new
 final-evaluation size or checkpoint interval is recorded in config.json, so it says what ran)."""
 
@@ -79,7 +79,7 @@ def _record_resume_options(run_dir: str, asked: TrainConfig, given: set[str]) ->
     from demaddpg.training.rundir import read_config, set_run_options
 
     saved = read_config(run_dir)
-    changed = {name: asked.option(name) for name in ("final_eval_episodes", "checkpoint_every")
+    changed = {name: asked.option(name) for name in RECORDABLE_OPTIONS
                if name in given and asked.option(name) != saved.option(name)}
     if changed:
         set_run_options(run_dir, **changed)

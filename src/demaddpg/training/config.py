@@ -311,6 +311,9 @@ gradient clip and PER's epsilon > 0; noise scales, weights and exponents >= 0; p
 [0, 1]; τ in (0, 1]; counts >= 1. The environment overrides are checked by `ScenarioParams.validate` (the
 scenario's own rules, e.g. num_guards <= 32), `env` where it is imported (or, from Python, only labels the env
 function given), the bounds of one option by another in `resolve`."""
+RECORDABLE_OPTIONS = ("final_eval_episodes", "checkpoint_every")
+"""Options that change nothing a run computes before its final evaluation: an unfinished run may take new values
+(`train --resume`, recorded in its config.json)."""
 OPTION_TYPES = {"env_overrides": dict[str, object], "env_kwargs": dict[str, object]}
 """Annotations the check reads instead of the field's: overrides given from Python may hold values of any type."""
 

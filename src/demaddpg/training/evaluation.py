@@ -26,7 +26,7 @@ from demaddpg.envs.heuristics import POLICIES, policy_fn
 from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import rundir, streams
 from demaddpg.training.collectors import EVAL_METRICS, learned_policy
-from demaddpg.training.config import SCENARIOS, make_env
+from demaddpg.training.config import OPTIONS, RECORDABLE_OPTIONS, SCENARIOS, TrainConfig, make_env
 from demaddpg.training.policy import load_run_actors
 
 
@@ -135,14 +135,12 @@ POOLED_FIELDS = ("algo", "trained_on", "scenario", "episodes", "seed")
 def check_same_experiment(run_dirs: list[str]) -> None:
     """ValueError naming the options in which the runs differ, beyond how they were run (run seed, number of
     seeds, run root, progress bar, checkpoint interval, final-evaluation size)."""
-    neutral = dict(seed=0, seeds=1, run_root="runs", progress=False, checkpoint_every=1, final_eval_episodes=1)
+    neutral = {name: TrainConfig().option(name) for name in ("seed", "seeds", "run_root", "progress") + RECORDABLE_OPTIONS}
     configs = [rundir.read_config(d) for d in run_dirs]
     first = configs[0].replace(**neutral)
     for run_dir, config in zip(run_dirs[1:], configs[1:]):
         other = config.replace(**neutral)
         if other != first:
-            from demaddpg.training.config import OPTIONS
-
             differ = [name for name in OPTIONS if first.option(name) != other.option(name)]
             raise ValueError(f"cannot pool {run_dirs[0]} and {run_dir}: they are different experiments "
                              f"(they differ in {', '.join(differ)})")
@@ -166,7 +164,8 @@ def pool_results(results: list[dict]) -> dict:
         raise ValueError("cannot pool runs evaluated with different policies (give --baselines to all or none)")
     concat = lambda policy, metric: [v for r in results for v in r["policies"][policy][metric]["per_seed"]]
     pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, "run_dir": [r["run_dir"] for r in results],
-              "seeds": sum(r["seeds"] for r in results), "seed_indices": [r.get("seed_indices", list(range(r["seeds"]))) for r in results]}
+              "seeds": sum(r["seeds"] for r in results),
+              "seed_indices": [r.get("seed_indices", list(range(r["seeds"]))) for r in results]}
     metrics = list(results[0]["policies"]["learned"])
     pooled["policies"] = {policy: {m: rundir.summary_stats(concat(policy, m)) for m in metrics}
                           for policy in results[0]["policies"]}

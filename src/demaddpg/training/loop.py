@@ -79,6 +79,11 @@ class TrainResult:
         return self.progress.history
 
 
+def _stop_chunk(num_chunks: int, done: int, max_chunks: int | None) -> int:
+    """The number of chunks done when a call that starts after `done` of `num_chunks` stops (`max_chunks` in it)."""
+    return num_chunks if max_chunks is None else min(num_chunks, done + max_chunks)
+
+
 def _check_max_chunks(max_chunks: int | None) -> None:
     if max_chunks is not None and max_chunks < 1:
         raise ValueError(f"max_chunks must be >= 1, got {max_chunks}")
@@ -96,7 +101,7 @@ def train(trainer: Trainer, key: jax.Array, on_chunk: Callable[[dict, Progress],
     _check_max_chunks(max_chunks)
     plan, seeds = trainer.plan, trainer.config.run.seeds
     progress = start if start is not None else Progress(0, trainer.init(key), [])
-    stop = plan.num_chunks if max_chunks is None else min(plan.num_chunks, progress.chunks_done + max_chunks)
+    stop = _stop_chunk(plan.num_chunks, progress.chunks_done, max_chunks)
     for chunk in range(progress.chunks_done, stop):
         state, metrics = trainer.run_chunk(progress.state, chunk)
         metrics = {k: np.asarray(v) for k, v in jax.device_get(metrics).items()}
@@ -278,7 +283,7 @@ def _drive(trainer: Trainer, run_dir: str, start: Progress | None, rows: list[di
     bar = tqdm(total=total_episodes, initial=plan.episodes_done(plan.segments_before(done)), unit="ep",
                disable=not config.run.progress, desc=config.algo_label)
 
-    last = plan.num_chunks if max_chunks is None else min(plan.num_chunks, done + max_chunks)
+    last = _stop_chunk(plan.num_chunks, done, max_chunks)
     unlogged: list[dict] = []  # the chunks' metrics since the last checkpoint, for TensorBoard
 
     def on_chunk(metrics: dict, progress: Progress) -> None:

@@ -28,7 +28,8 @@ import numpy as np
 from flax import serialization
 
 from demaddpg.stats import summary_stats
-from demaddpg.training.config import GROUPS, OPTIONS, RENAMED, TrainConfig, check_config, train_config
+from demaddpg.training.config import (GROUPS, OPTIONS, RECORDABLE_OPTIONS, RENAMED, TrainConfig, check_config,
+                                      train_config)
 
 T = TypeVar("T")
 
@@ -155,13 +156,10 @@ def config_from_dict(raw, check: bool = True) -> TrainConfig:
 
 
 def set_run_options(run_dir: str, **options) -> None:
-    """Record new values of options that change nothing a run computed before its final evaluation
-    (`final_eval_episodes`, `checkpoint_every`) in an unfinished run's config.json, each checked (ValueError)."""
-    from demaddpg.training.config import check_config
-
-    allowed = {"final_eval_episodes", "checkpoint_every"}
-    if not set(options) <= allowed:
-        raise ValueError(f"only {sorted(allowed)} may change in a run's config.json, not {sorted(set(options) - allowed)}")
+    """Record new values of RECORDABLE_OPTIONS in an unfinished run's config.json, each checked (ValueError)."""
+    if not set(options) <= set(RECORDABLE_OPTIONS):
+        raise ValueError(f"only {list(RECORDABLE_OPTIONS)} may change in a run's config.json, "
+                         f"not {sorted(set(options) - set(RECORDABLE_OPTIONS))}")
     config = read_config(run_dir).replace(**options)
     check_config(config)
     atomic_write(os.path.join(run_dir, CONFIG), config_to_json(config))
