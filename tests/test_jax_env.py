@@ -14,6 +14,7 @@ jaxmarl = pytest.importorskip("jaxmarl")
 
 from demaddpg.envs.jax_env import JaxEnv, jaxmarl_factory, simple_spread_terms  # noqa: E402
 from demaddpg.tools.cli import main  # noqa: E402
+from demaddpg.tools.research.ablate import ablate_run  # noqa: E402
 from demaddpg.training import make_trainer, resume_run, train, train_config, train_run  # noqa: E402
 from demaddpg.training.evaluation import evaluate_run  # noqa: E402
 from demaddpg.training.loop import load_checkpoint  # noqa: E402
@@ -108,6 +109,14 @@ def test_a_jaxmarl_run_trains_resumes_bit_exactly_evaluates_and_exports(tmp_path
     main(["export", run_dir, str(exported)])
     from_export = evaluate_run(str(exported), episodes=6, baselines=True)
     assert from_export["policies"] == out["policies"]
+    ablation = ablate_run(run_dir, agent=1, features=(8, 11), episodes=6)  # the listener's message
+    assert ablation["policies"]["learned"]["global_return"] == out["policies"]["learned"]["global_return"]
+    assert set(ablation["worth"]) == {"zero", "donor"} and os.path.exists(
+        os.path.join(run_dir, "ablation__agent1__8-11__6.json"))
+    for agent, features, match in ((2, (0, 1), r"--agent must be in \[0, 2\) \(speaker_0, listener_0\)"),
+                                   (0, (2, 4), "STOP <= 3 \\(speaker_0 observes 3 features\\)")):
+        with pytest.raises(ValueError, match=match):
+            ablate_run(run_dir, agent=agent, features=features, episodes=6)
     capsys.readouterr()
     main(["render", "--run", run_dir, "--out", str(tmp_path / "a.gif"), "--episodes", "2", "--size", "64"])
     assert "52 frames of 64x64 px (MPE_simple_speaker_listener_v4" in capsys.readouterr().out  # MPEVisualizer draws it

@@ -8,7 +8,7 @@ import io
 import os
 import re
 import sys
-from typing import Annotated, Union
+from typing import Annotated, Literal, Union
 
 import tyro
 
@@ -312,6 +312,32 @@ def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index
         raise SystemExit(f"error: {error}")
 
 
+def ablate(run_dir: tyro.conf.Positional[str], agent: int, features: str, episodes: int = 1000, seed: int = 0,
+           modes: tuple[Literal["zero", "donor"], ...] = ("zero", "donor"), json: bool = False) -> None:
+    """Does a learned policy use part of an agent's observation? Its return intact and with those features
+    zeroed, or taken from another episode played in lockstep (donor), on the held-out episodes of `evaluate`,
+    paired; e.g. speaker-listener's message: --agent 1 --features 8:11. Writes ablation__*.json into the run.
+
+    Args:
+        run_dir: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`).
+        agent: The agent whose observation is ablated (0-based, in the env's agent order).
+        features: START:STOP, the features START to STOP - 1 of that agent's observation.
+        episodes: Episodes per seed.
+        seed: Selects the held-out evaluation keys (those of `demaddpg evaluate --seed`).
+        modes: The ablations: zero, donor (another episode's features at the same step).
+        json: Print one JSON object instead of the table.
+    """
+    import json as json_module
+
+    from demaddpg.tools.research.ablate import ablate_run, format_ablation, parse_features
+
+    try:
+        result = ablate_run(run_dir, agent, parse_features(features), episodes=episodes, seed=seed, modes=modes)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}")
+    print(json_module.dumps(result) if json else format_ablation(result))
+
+
 def probe(config: Annotated[Probe, tyro.conf.arg(name="")] = Probe()) -> None:
     """Can a network of the global critic's shape learn how much the guards block? Supervised regression of
     T0 − T from the joint observation on states of random goal actions, scored on held-out states."""
@@ -459,6 +485,7 @@ def _dispatch(args: list[str]) -> None:
         "render": render,
         "diagnose": diagnose,
         "probe": probe,
+        "ablate": ablate,
         "sweep": sweep,
         "report": report,
         "params": params,

@@ -41,7 +41,7 @@ def _learned_episodes(spec, env, actors, keys, episodes: int):
 
 
 @partial(jax.jit, static_argnums=(0, 1, 3))
-def _scripted_episodes(env, policy, keys, episodes: int):
+def scripted_episodes(env, policy, keys, episodes: int):
     """Per-episode stats of a scripted policy on every seed's keys: [S, E] each."""
     return jax.vmap(lambda k: episode_stats(env, policy, k, episodes))(keys)
 
@@ -51,12 +51,12 @@ BUILT_IN_METRICS = EVAL_METRICS + ("unprotected_threat", "vip_progress")
 share of the VIP's way to its goal it covered, which tells escorting guards from guards that hold it back."""
 
 
-def _policy_summary(per_episode, metrics=BUILT_IN_METRICS) -> dict:
+def policy_summary(per_episode, metrics=BUILT_IN_METRICS) -> dict:
     """{metric: {mean, ci95, per_seed}} from [S, E] per-episode stats (CI over seeds)."""
     return {m: rundir.summary_stats(np.asarray(getattr(per_episode, m)).mean(axis=1)) for m in metrics}
 
 
-def _paired(learned, baseline, metrics=BUILT_IN_METRICS) -> dict:
+def paired_differences(learned, baseline, metrics=BUILT_IN_METRICS) -> dict:
     """learned − baseline on the same episodes: mean and 95% CI over seeds (S >= 2) or over episodes."""
     out = {}
     for m in metrics:
@@ -104,26 +104,26 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
         from demaddpg.envs.jax_env import own_env_policies
 
         learned = _learned_episodes(trainer.spec, trainer.env, actors, keys, episodes)
-        result["policies"] = {"learned": _policy_summary(learned, EVAL_METRICS)}
+        result["policies"] = {"learned": policy_summary(learned, EVAL_METRICS)}
         if baselines:
             result["paired"] = {}
             for name, policy in own_env_policies(trainer.env).items():
-                scripted = _scripted_episodes(trainer.env, policy, keys, episodes)
-                result["policies"][name] = _policy_summary(scripted, EVAL_METRICS)
-                result["paired"][name] = _paired(learned, scripted, EVAL_METRICS)
+                scripted = scripted_episodes(trainer.env, policy, keys, episodes)
+                result["policies"][name] = policy_summary(scripted, EVAL_METRICS)
+                result["paired"][name] = paired_differences(learned, scripted, EVAL_METRICS)
     else:
         env = make_env(target)
         learned = _learned_episodes(trainer.spec, env, actors, keys, episodes)
-        result["policies"] = {"learned": _policy_summary(learned)}
+        result["policies"] = {"learned": policy_summary(learned)}
         if baselines:
             # The scripted policies act with forces every step whatever the learner's action repeat and space:
             # the yardstick stays the task's.
             scripted_env = make_env(target.replace(action_repeat=1, action_space="force"))
             result["paired"] = {}
             for name in POLICIES:
-                scripted = _scripted_episodes(scripted_env, policy_fn(name), keys, episodes)
-                result["policies"][name] = _policy_summary(scripted)
-                result["paired"][name] = _paired(learned, scripted)
+                scripted = scripted_episodes(scripted_env, policy_fn(name), keys, episodes)
+                result["policies"][name] = policy_summary(scripted)
+                result["paired"][name] = paired_differences(learned, scripted)
     rundir.atomic_write(eval_file(run_dir, target.scenario_label, episodes, seed, baselines), json.dumps(result, indent=2))
     return result
 
