@@ -245,6 +245,25 @@ def test_two_experiments_are_paired_per_seed_only_where_they_played_the_same_epi
     assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section
 
 
+def test_an_own_envs_kwargs_and_reward_reading_name_its_task_and_runs_on_two_tasks_are_never_paired(tmp_path):
+    root = tmp_path / "runs"
+    continuous = train_config(env="jaxmarl:MPE_simple_spread_v3", env_kwargs={"action_type": "Continuous"},
+                              env_reward="spread", episode_steps=25, algo="maddpg", seeds=2)
+    discrete = continuous.replace(env_kwargs={})
+    noop = ([-48.0, -47.0], [-0.5, -0.4])  # standing still plays alike with either action kind
+    for name, config, learned in (("c_maddpg", continuous, [-21.0, -20.0]), ("c_ddpg", continuous.replace(algo="ddpg"), [-26.0, -24.0]),
+                                  ("d_maddpg", discrete, [-30.0, -31.0])):
+        path = make_run(root, name, config, learned, [-2.0, -2.0])
+        write_baselines(path, "MPE_simple_spread_v3", 1000, {"learned": (learned, [-2.0, -2.0]), "noop": noop})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    (row,) = result["paired"]
+    assert (row["x"], row["y"]) == ("maddpg", "ddpg")
+    assert row["task"] == "MPE_simple_spread_v3 [action_type=Continuous, env_reward=spread]"
+    assert row["metrics"]["global_return"]["per_seed"] == pytest.approx([5.0, 4.0])
+    assert {r["task"] for r in result["baselines"]} == {"MPE_simple_spread_v3 [action_type=Continuous, env_reward=spread]",
+                                                         "MPE_simple_spread_v3 [env_reward=spread]"}
+
+
 def test_a_2_seed_and_a_4_seed_run_pair_on_their_shared_seeds_where_both_baselines_agree(tmp_path):
     """split(key(seed), n)[i] does not depend on n (partitionable Threefry): seeds 0-1 of a 4-seed run play a
     2-seed run's episodes. noop and greedy scoring alike is the check; greedy differing on equal noop is not paired."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from demaddpg.tools.report.config import ReportConfig
 from demaddpg.training import rundir
-from demaddpg.training.config import TrainConfig
+from demaddpg.training.config import DEFAULT_EPISODE_STEPS, TrainConfig
 
 SEED_FIELDS = ("seed", "seeds", "run_root", "progress", "preset")
 """Config fields that do not change the experiment: runs differing only in these are pooled."""
@@ -25,6 +25,10 @@ ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "env_overrides")
 only the entangled reward r = α r_g + (1 − α) r_l that MADDPG and DDPG learn, while every run is
 evaluated on r_g and r_l apart, so runs at any α play the same task (and pair on the same episodes);
 a set α names the row, as a training option does."""
+OWN_ENV_FIELDS = ("env", "env_kwargs", "env_reward", "episode_steps")
+"""An own env's task: its name is the column's (`scenario_label`), and its kwargs, reward reading (off `infos`) and
+episode length (off DEFAULT_EPISODE_STEPS) name the column too, so that runs on, say, simple_spread with continuous
+and with discrete actions are two tasks, never paired on the noop returns they share."""
 BUDGET_FIELDS = ("episodes", "learning_starts", "eval_every", "eval_episodes", "final_eval_episodes")
 """Config fields of the budget and the evaluation, not of the algorithm: a label names them only where they
 tell two experiments of one cell apart."""
@@ -122,9 +126,16 @@ def comparable(config: TrainConfig) -> dict:
 
 
 def env_options(config: TrainConfig) -> list[str]:
-    """`name=value` of every environment override that is set."""
+    """`name=value` of every environment override that is set, and of an own env's task options (OWN_ENV_FIELDS)."""
     options = [f"{name}={config.option(name)}" for name in ENV_FIELDS[:-1] if config.option(name) is not None]
-    return options + [f"{k}={v}" for k, v in sorted(config.task.env_overrides.items())]
+    options += [f"{k}={v}" for k, v in sorted(config.task.env_overrides.items())]
+    if config.task.env:
+        options += [f"{k}={v}" for k, v in sorted(config.task.env_kwargs.items())]
+        if config.task.env_reward != "infos":
+            options.append(f"env_reward={config.task.env_reward}")
+        if config.task.episode_steps not in (None, DEFAULT_EPISODE_STEPS):
+            options.append(f"episode_steps={config.task.episode_steps}")
+    return options
 
 
 def task_label(config: TrainConfig, scenario: str | None = None) -> str:
@@ -234,7 +245,7 @@ def label_options(groups: list[Group]) -> None:
 
 def _option_fields(config: TrainConfig) -> dict:
     raw = comparable(config)
-    for name in VARIANT_FIELDS + ENV_FIELDS + ("scenario",):
+    for name in VARIANT_FIELDS + ENV_FIELDS + OWN_ENV_FIELDS + ("scenario",):
         raw.pop(name, None)
     return raw
 
