@@ -1,16 +1,20 @@
 """`demaddpg ablate`: a policy's return with part of an observation zeroed or taken from a donor episode, checked
 with scripted speaker-listener policies whose use of the message is known."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy import stats
 
 jaxmarl = pytest.importorskip("jaxmarl")
 
 from demaddpg.envs.jax_env import JaxEnv  # noqa: E402
 from demaddpg.envs.rollout import episode, episode_stats  # noqa: E402
-from demaddpg.tools.research.ablate import ablated_returns, donor_key, feature_mask, parse_features  # noqa: E402
+from demaddpg.tools.research.ablate import (ablated_returns, donor_key, feature_mask, format_ablation,  # noqa: E402
+                                            parse_features, pool_ablations)
 
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
@@ -53,7 +57,7 @@ def episode_returns(policy, key):
 
 
 def message_mask():
-    return feature_mask(ENV.num_agents, ENV.obs_dim, 1, *MESSAGE)
+    return feature_mask(ENV.num_agents, ENV.obs_dim, (1,), *MESSAGE)
 
 
 @jax.jit
@@ -82,8 +86,8 @@ def test_an_empty_ablation_replays_the_episodes_evaluate_plays(mode):
     intact = jax.jit(lambda k: episode_stats(ENV, honest, k, 8))(KEYS[0])
     np.testing.assert_array_equal(ablated.global_return, intact.global_return)
     np.testing.assert_array_equal(ablated.local_return, intact.local_return)
-    np.testing.assert_array_equal(ablated.features_changed, 0.0)
-    np.testing.assert_array_equal(ablated.actions_changed, 0.0)
+    np.testing.assert_array_equal(ablated.feature_shift, 0.0)
+    np.testing.assert_array_equal(ablated.action_shift, 0.0)
 
 
 def test_zeroing_the_message_leaves_a_listener_that_waits_for_one_standing_still():
@@ -92,8 +96,8 @@ def test_zeroing_the_message_leaves_a_listener_that_waits_for_one_standing_still
     np.testing.assert_allclose(zero.global_return, still_global, rtol=1e-6)
     np.testing.assert_allclose(zero.local_return, still_local, rtol=1e-6)
     # the message is all zeros at the reset only: each of the other 24 steps was changed, and the listener's move
-    np.testing.assert_allclose(zero.features_changed, 24 / 25, rtol=1e-6)
-    np.testing.assert_allclose(zero.actions_changed, 24 / 25, rtol=1e-6)
+    np.testing.assert_allclose(zero.feature_shift, 24 / 25, rtol=1e-6)
+    np.testing.assert_allclose(zero.action_shift, 24 / 25, rtol=1e-6)
 
 
 def test_a_donor_hands_the_listener_the_message_of_another_episodes_speaker():
@@ -104,8 +108,8 @@ def test_a_donor_hands_the_listener_the_message_of_another_episodes_speaker():
     _, (global_, local) = references(KEYS, jnp.asarray(donor))  # the same episodes, the speaker naming the donor's target
     np.testing.assert_allclose(ablated.global_return, global_, rtol=1e-6)
     np.testing.assert_allclose(ablated.local_return, local, rtol=1e-6)
-    np.testing.assert_allclose(ablated.features_changed, np.where(own != donor, 24 / 25, 0.0), rtol=1e-6)
-    np.testing.assert_allclose(ablated.actions_changed, np.where(own != donor, 24 / 25, 0.0), rtol=1e-6)
+    np.testing.assert_allclose(ablated.feature_shift, np.where(own != donor, 24 / 25, 0.0), rtol=1e-6)
+    np.testing.assert_allclose(ablated.action_shift, np.where(own != donor, 24 / 25, 0.0), rtol=1e-6)
 
 
 def test_features_are_given_as_start_colon_stop():
@@ -113,5 +117,33 @@ def test_features_are_given_as_start_colon_stop():
     for text in ("8", "8-11", "a:b", "1:2:3"):
         with pytest.raises(ValueError, match="START:STOP"):
             parse_features(text)
-    mask = np.asarray(feature_mask(2, 11, 1, 8, 11))
+    mask = np.asarray(feature_mask(2, 11, (1,), 8, 11))
     assert mask.sum() == 3 and mask[1, 8:].all() and not mask[0].any()
+    every_guard = np.asarray(feature_mask(4, 34, (0, 1, 2, 3), 8, 28))
+    assert every_guard.sum() == 4 * 20 and every_guard[:, 8:28].all() and not every_guard[:, 28:].any()
+
+
+def ablation(run_dir, intact, zeroed, shift, features=(8, 11)):
+    """An `ablate_run` result of per-seed global returns (local: the same, doubled) and zero's feature shifts."""
+    summary = lambda xs: {"global_return": {"per_seed": xs}, "local_return": {"per_seed": [2 * x for x in xs]}}
+    return {"run_dir": run_dir, "algo": "maddpg", "trained_on": "speaker_listener", "agents": [1],
+            "agent_names": ["listener_0"], "features": list(features), "episodes": 1000, "seed": 0,
+            "seeds": len(intact), "seed_indices": list(range(len(intact))),
+            "policies": {"learned": summary(intact), "learned, zero": summary(zeroed)}, "worth": {"zero": {}},
+            "changed": {"zero": {"feature_shift": {"per_seed": shift}, "action_shift": {"per_seed": shift}}}}
+
+
+def test_ablations_of_one_experiment_pool_over_all_their_seeds():
+    pooled = pool_ablations([ablation("a", [-15.0, -16.0], [-15.5, -17.0], [0.9, 1.0]),
+                             ablation("b", [-14.0], [-16.0], [0.8])])
+    assert pooled["seeds"] == 3 and pooled["run_dir"] == ["a", "b"]
+    worth = pooled["worth"]["zero"]["global_return"]  # per seed: 0.5, 1.0, 2.0
+    assert worth["mean"] == pytest.approx(3.5 / 3)
+    assert worth["ci95"] == pytest.approx(stats.t.ppf(0.975, 2) * stats.tstd([0.5, 1.0, 2.0]) / math.sqrt(3))
+    assert pooled["worth"]["zero"]["local_return"]["mean"] == pytest.approx(7 / 3)
+    assert pooled["changed"]["zero"]["feature_shift"]["mean"] == pytest.approx(0.9)
+    assert "intact − zero" in format_ablation(pooled)
+    with pytest.raises(ValueError, match="differ in features"):
+        pool_ablations([ablation("a", [-15.0], [-15.5], [0.9]), ablation("b", [-14.0], [-16.0], [0.8], features=(0, 2))])
+    with pytest.raises(ValueError, match="at least two"):
+        pool_ablations([ablation("a", [-15.0], [-15.5], [0.9])])

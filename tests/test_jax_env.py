@@ -109,14 +109,16 @@ def test_a_jaxmarl_run_trains_resumes_bit_exactly_evaluates_and_exports(tmp_path
     main(["export", run_dir, str(exported)])
     from_export = evaluate_run(str(exported), episodes=6, baselines=True)
     assert from_export["policies"] == out["policies"]
-    ablation = ablate_run(run_dir, agent=1, features=(8, 11), episodes=6)  # the listener's message
+    ablation = ablate_run(run_dir, agents=(1,), features=(8, 11), episodes=6)  # the listener's message
     assert ablation["policies"]["learned"]["global_return"] == out["policies"]["learned"]["global_return"]
     assert set(ablation["worth"]) == {"zero", "donor"} and os.path.exists(
         os.path.join(run_dir, "ablation__agent1__8-11__6.json"))
-    for agent, features, match in ((2, (0, 1), r"--agent must be in \[0, 2\) \(speaker_0, listener_0\)"),
-                                   (0, (2, 4), "STOP <= 3 \\(speaker_0 observes 3 features\\)")):
+    for agents, features, match in (((2,), (0, 1), r"--agent must be distinct agents in \[0, 2\) \(speaker_0, listener_0\), got 2"),
+                                   ((0, 0), (0, 1), "distinct agents"),
+                                   ((0,), (2, 4), "STOP <= 3 \\(speaker_0 observes 3 features\\)"),
+                                   ((0, 1), (2, 4), "STOP <= 3 \\(speaker_0, listener_0 observe 3 features at least\\)")):
         with pytest.raises(ValueError, match=match):
-            ablate_run(run_dir, agent=agent, features=features, episodes=6)
+            ablate_run(run_dir, agents=agents, features=features, episodes=6)
     capsys.readouterr()
     main(["render", "--run", run_dir, "--out", str(tmp_path / "a.gif"), "--episodes", "2", "--size", "64"])
     assert "52 frames of 64x64 px (MPE_simple_speaker_listener_v4" in capsys.readouterr().out  # MPEVisualizer draws it

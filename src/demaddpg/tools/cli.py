@@ -312,16 +312,16 @@ def diagnose(run_dir: tyro.conf.Positional[str], episodes: int = 200, seed_index
         raise SystemExit(f"error: {error}")
 
 
-def ablate(run_dir: tyro.conf.Positional[str], agent: int, features: str, episodes: int = 1000, seed: int = 0,
+def ablate(run_dirs: tyro.conf.Positional[tuple[str, ...]], agent: tuple[int, ...], features: str, episodes: int = 1000, seed: int = 0,
            modes: tuple[Literal["zero", "donor"], ...] = ("zero", "donor"), json: bool = False) -> None:
-    """Does a learned policy use part of an agent's observation? Its return intact and with those features
+    """Does a learned policy use part of its agents' observations? Its return intact and with those features
     zeroed, or taken from another episode played in lockstep (donor), on the held-out episodes of `evaluate`,
     paired; e.g. speaker-listener's message: --agent 1 --features 8:11. Writes ablation__*.json into the run.
 
     Args:
-        run_dir: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`).
-        agent: The agent whose observation is ablated (0-based, in the env's agent order).
-        features: START:STOP, the features START to STOP - 1 of that agent's observation.
+        run_dirs: Run directory written by `demaddpg train`, or a policy directory (`demaddpg export`); several: runs of the same experiment, pooled over their seeds.
+        agent: The agents whose observations are ablated (0-based, in the env's agent order), e.g. 1, or 0 1 2 3.
+        features: START:STOP, the features START to STOP - 1 of each one's observation.
         episodes: Episodes per seed.
         seed: Selects the held-out evaluation keys (those of `demaddpg evaluate --seed`).
         modes: The ablations: zero, donor (another episode's features at the same step).
@@ -329,10 +329,20 @@ def ablate(run_dir: tyro.conf.Positional[str], agent: int, features: str, episod
     """
     import json as json_module
 
-    from demaddpg.tools.research.ablate import ablate_run, format_ablation, parse_features
+    from demaddpg.tools.research.ablate import ablate_run, format_ablation, parse_features, pool_ablations
+    from demaddpg.training.evaluation import check_same_experiment
 
+    if not run_dirs:
+        raise SystemExit("error: give a run directory (or several runs of one experiment) to ablate")
     try:
-        result = ablate_run(run_dir, agent, parse_features(features), episodes=episodes, seed=seed, modes=modes)
+        span = parse_features(features)
+        if len(run_dirs) > 1:
+            check_same_experiment(list(run_dirs))
+        results = [ablate_run(run_dir, agent, span, episodes=episodes, seed=seed, modes=modes) for run_dir in run_dirs]
+        if len(results) > 1 and not json:
+            for result in results:
+                print(f"{result['run_dir']}:\n{format_ablation(result)}\n")
+        result = results[0] if len(results) == 1 else pool_ablations(results)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
     print(json_module.dumps(result) if json else format_ablation(result))
