@@ -149,24 +149,32 @@ def evaluate(run_dirs: tyro.conf.Positional[tuple[str, ...]], episodes: int = 10
         baselines: Also play noop, random and greedy on the same episode keys, with paired differences (learned − baseline) and their 95% CI.
         json: Print one JSON object instead of the table (the pooled one for several runs).
     """
+    from demaddpg.training.evaluation import evaluate_run, format_result, pool_results
+
+    _pooled_over_runs("evaluate", run_dirs, lambda run_dir: evaluate_run(
+        run_dir, episodes=episodes, scenario=scenario, seed=seed, baselines=baselines), pool_results, format_result, json)
+
+
+def _pooled_over_runs(verb: str, run_dirs: tuple[str, ...], one_run, pool, table, json: bool) -> None:
+    """`one_run` on each run directory (several: runs of one experiment, each printed, then `pool`ed); prints the
+    `table` of the result, or its JSON."""
     import json as json_module
 
-    from demaddpg.training.evaluation import check_same_experiment, evaluate_run, format_result, pool_results
+    from demaddpg.training.evaluation import check_same_experiment
 
     if not run_dirs:
-        raise SystemExit("error: give a run directory (or several runs of one experiment) to evaluate")
+        raise SystemExit(f"error: give a run directory (or several runs of one experiment) to {verb}")
     try:
         if len(run_dirs) > 1:
             check_same_experiment(list(run_dirs))
-        results = [evaluate_run(run_dir, episodes=episodes, scenario=scenario, seed=seed, baselines=baselines)
-                   for run_dir in run_dirs]
+        results = [one_run(run_dir) for run_dir in run_dirs]
         if len(results) > 1 and not json:
             for result in results:
-                print(f"{result['run_dir']}:\n{format_result(result)}\n")
-        result = results[0] if len(results) == 1 else pool_results(results)
+                print(f"{result['run_dir']}:\n{table(result)}\n")
+        result = results[0] if len(results) == 1 else pool(results)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
-    print(json_module.dumps(result) if json else format_result(result))
+    print(json_module.dumps(result) if json else table(result))
 
 
 def export(run_dir: tyro.conf.Positional[str], out: tyro.conf.Positional[str],
@@ -327,25 +335,14 @@ def ablate(run_dirs: tyro.conf.Positional[tuple[str, ...]], agent: tuple[int, ..
         modes: The ablations: zero, donor (another episode's features at the same step).
         json: Print one JSON object instead of the table.
     """
-    import json as json_module
-
     from demaddpg.tools.research.ablate import ablate_run, format_ablation, parse_features, pool_ablations
-    from demaddpg.training.evaluation import check_same_experiment
 
-    if not run_dirs:
-        raise SystemExit("error: give a run directory (or several runs of one experiment) to ablate")
     try:
         span = parse_features(features)
-        if len(run_dirs) > 1:
-            check_same_experiment(list(run_dirs))
-        results = [ablate_run(run_dir, agent, span, episodes=episodes, seed=seed, modes=modes) for run_dir in run_dirs]
-        if len(results) > 1 and not json:
-            for result in results:
-                print(f"{result['run_dir']}:\n{format_ablation(result)}\n")
-        result = results[0] if len(results) == 1 else pool_ablations(results)
     except ValueError as error:
         raise SystemExit(f"error: {error}")
-    print(json_module.dumps(result) if json else format_ablation(result))
+    _pooled_over_runs("ablate", run_dirs, lambda run_dir: ablate_run(
+        run_dir, agent, span, episodes=episodes, seed=seed, modes=modes), pool_ablations, format_ablation, json)
 
 
 def probe(config: Annotated[Probe, tyro.conf.arg(name="")] = Probe()) -> None:

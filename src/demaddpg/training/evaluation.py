@@ -35,7 +35,7 @@ def _ci95(values: np.ndarray) -> float | None:
 
 
 @partial(jax.jit, static_argnums=(0, 1, 4))
-def _learned_episodes(spec, env, actors, keys, episodes: int):
+def learned_episodes(spec, env, actors, keys, episodes: int):
     """Per-episode stats of every seed's learned policy: [S, E] each."""
     return jax.vmap(lambda a, k: episode_stats(env, learned_policy(spec, a), k, episodes))(actors, keys)
 
@@ -67,6 +67,15 @@ def paired_differences(learned, baseline, metrics=BUILT_IN_METRICS) -> dict:
     return out
 
 
+def check_episodes_and_seed(episodes: int, seed: int) -> None:
+    """ValueError naming `--episodes` or `--seed` where it is not an integer in its range."""
+    from demaddpg.validation import EVAL_EPISODES, SEED
+
+    for name, value, rule in (("episodes", episodes, EVAL_EPISODES), ("seed", seed, SEED)):
+        if not isinstance(value, int) or isinstance(value, bool) or not rule.test(value):
+            raise ValueError(f"--{name} must be an integer {rule.allowed}, got {value!r}")
+
+
 def eval_file(run_dir: str, scenario: str, episodes: int, seed: int = 0, baselines: bool = False) -> str:
     """Where `evaluate_run` writes: `eval__<scenario>__<episodes>[__seed<S>][__baselines].json` (seed 0 unnamed,
     so the files written before `--seed` was named keep their names)."""
@@ -78,11 +87,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
                  baselines: bool = False) -> dict:
     """Evaluate the final actors of a run or policy directory (and, with `baselines`, noop / random / greedy on
     the same keys) on the test episodes of evaluation seed `seed`; writes `eval_file(...)` there and returns it."""
-    from demaddpg.validation import EVAL_EPISODES, SEED
-
-    for name, value, rule in (("episodes", episodes, EVAL_EPISODES), ("seed", seed, SEED)):
-        if not isinstance(value, int) or isinstance(value, bool) or not rule.test(value):
-            raise ValueError(f"--{name} must be an integer {rule.allowed}, got {value!r}")
+    check_episodes_and_seed(episodes, seed)
     if scenario is not None and scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; valid scenarios: {', '.join(SCENARIOS)}")
     run = load_run_actors(run_dir)
@@ -103,7 +108,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
     elif config.task.env:
         from demaddpg.envs.jax_env import own_env_policies
 
-        learned = _learned_episodes(trainer.spec, trainer.env, actors, keys, episodes)
+        learned = learned_episodes(trainer.spec, trainer.env, actors, keys, episodes)
         result["policies"] = {"learned": policy_summary(learned, EVAL_METRICS)}
         if baselines:
             result["paired"] = {}
@@ -113,7 +118,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
                 result["paired"][name] = paired_differences(learned, scripted, EVAL_METRICS)
     else:
         env = make_env(target)
-        learned = _learned_episodes(trainer.spec, env, actors, keys, episodes)
+        learned = learned_episodes(trainer.spec, env, actors, keys, episodes)
         result["policies"] = {"learned": policy_summary(learned)}
         if baselines:
             # The scripted policies act with forces every step whatever the learner's action repeat and space:

@@ -32,11 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from demaddpg.envs.heuristics import policy_fn
-from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import rundir, streams
 from demaddpg.training.collectors import EVAL_METRICS, learned_policy
 from demaddpg.training.config import make_env
-from demaddpg.training.evaluation import paired_differences, policy_summary, scripted_episodes
+from demaddpg.training.evaluation import (check_episodes_and_seed, learned_episodes, paired_differences, policy_summary,
+                                         scripted_episodes)
 from demaddpg.training.policy import load_run_actors
 
 MODES = ("zero", "donor")
@@ -108,11 +108,6 @@ def _ablated_episodes(spec, env, actors, keys, episodes: int, mode: str, mask):
     return jax.vmap(one_seed)(actors, keys)
 
 
-@partial(jax.jit, static_argnums=(0, 1, 4))
-def _intact_episodes(spec, env, actors, keys, episodes: int):
-    return jax.vmap(lambda a, k: episode_stats(env, learned_policy(spec, a), k, episodes))(actors, keys)
-
-
 def parse_features(text: str) -> tuple[int, int]:
     """'A:B' -> (A, B): features A to B − 1 (ValueError naming the form)."""
     parts = text.split(":")
@@ -144,11 +139,7 @@ def ablate_run(run_dir: str, agents: tuple[int, ...], features: tuple[int, int],
                modes: tuple[str, ...] = MODES) -> dict:
     """The run's policies intact and with `features` of `agents`' observations ablated in each of `modes`, on the
     held-out episodes of evaluation seed `seed`; writes `ablation_file(...)` and returns it."""
-    from demaddpg.validation import EVAL_EPISODES, SEED
-
-    for name, value, rule in (("episodes", episodes, EVAL_EPISODES), ("seed", seed, SEED)):
-        if not isinstance(value, int) or isinstance(value, bool) or not rule.test(value):
-            raise ValueError(f"--{name} must be an integer {rule.allowed}, got {value!r}")
+    check_episodes_and_seed(episodes, seed)
     unknown = [m for m in modes if m not in MODES]
     if unknown or not modes:
         raise ValueError(f"unknown ablation {', '.join(unknown) or '(none given)'}; valid: {', '.join(MODES)}")
@@ -169,7 +160,7 @@ def ablate_run(run_dir: str, agents: tuple[int, ...], features: tuple[int, int],
                          f"{size} features{' at least' * (len(agents) > 1)}), got {start}:{stop}")
     keys = streams.streams(run.seed_keys, streams.TEST, seed)
     mask = feature_mask(env.num_agents, env.obs_dim, agents, start, stop)
-    intact = _intact_episodes(trainer.spec, env, run.actors, keys, episodes)
+    intact = learned_episodes(trainer.spec, env, run.actors, keys, episodes)
     result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label, "agents": list(agents),
               "agent_names": [names[a] for a in agents], "features": [start, stop], "episodes": episodes, "seed": seed,
               "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices),
