@@ -400,6 +400,38 @@ def test_an_option_every_run_shares_is_named_and_keeps_the_papers_value_away(tmp
         "de_maddpg+td3+per [clip_local_targets=True, global_n_step=5]"]
 
 
+def test_a_protocol_every_experiment_shares_is_stated_once_and_unread_schedule_fields_never_split(tmp_path):
+    """MPE's protocol (lr 0.01, batch 1 024, one phase per 100 steps) on every run: stated once above the tables,
+    not on each label; the update counts of the other algorithm's schedule (a baseline's `global_updates`)
+    are not read, so two MADDPG runs differing only in one pool; the paper's value stays off the rows, whose
+    configuration is not the paper's; an option that tells two rows apart is still named."""
+    root = tmp_path / "runs"
+    protocol = dict(actor_lr=0.01, critic_lr=0.01, batch_size=1024, train_every=100)
+    de = MALL.replace(**protocol, global_updates=2, local_updates=1, baseline_updates=1)
+    maddpg = MADDPG.replace(**protocol, baseline_updates=1, seeds=2)
+    make_run(root, "de", de, [-4.0, -5.0], [-0.3, -0.5])
+    make_run(root, "de_n5", de.replace(global_n_step=5), [-3.0, -3.5], [-0.3, -0.5])
+    make_run(root, "maddpg_a", maddpg, [-7.0, -8.0], [-1.4, -1.5])
+    make_run(root, "maddpg_b", maddpg.replace(seed=2, global_updates=8), [-7.5, -7.7], [-1.3, -1.2])
+    result = report_of(str(root), tmp_path)
+    assert result["shared_protocol"] == {"actor_lr": "0.01", "baseline_updates": "1", "batch_size": "1024",
+                                         "critic_lr": "0.01", "global_updates": "2", "local_updates": "1",
+                                         "train_every": "100"}
+    (table,) = [t for t in result["tables"] if t["key"] == "I"]
+    assert sorted(table["rows"]) == ["de_maddpg+td3+per", "de_maddpg+td3+per [global_n_step=5]", "maddpg"]
+    assert all(c["paper"] is None for c in table["cells"])
+    assert cell(result, "I", "maddpg", "shopping_mall")["values"] == [-7.0, -8.0, -7.5, -7.7]
+    markdown = open(os.path.join(result["out"], "report.md")).read()
+    assert ("Every experiment here sets, off the library's defaults, `actor_lr=0.01`, `baseline_updates=1`, "
+            "`batch_size=1024`, `critic_lr=0.01`, `global_updates=2`, `local_updates=1`, `train_every=100`") in markdown
+    # A protocol field that differs between experiments stays on their labels.
+    make_run(root, "maddpg_lr", maddpg.replace(actor_lr=0.003), [-9.0, -9.5], [-1.0, -1.1])
+    result = report_of(str(root), tmp_path / "lr")
+    assert "actor_lr" not in result["shared_protocol"]
+    assert sorted(t for t in next(t for t in result["tables"] if t["key"] == "I")["rows"] if "maddpg [" in t) == [
+        "maddpg [actor_lr=0.003]", "maddpg [actor_lr=0.01]"]
+
+
 def test_multi_scenario_tables_read_each_scenarios_evaluation(runs, tmp_path):
     result = report_of(runs, tmp_path)
     street = cell(result, "III", "de_maddpg+uvfa+td3+per", "street")

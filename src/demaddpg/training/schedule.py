@@ -79,6 +79,18 @@ class Plan:
         return (segment + 1) * self.segment_transitions >= self.learning_starts
 
 
+SCHEDULE_FIELDS = ("train_every", "global_updates", "local_updates", "baseline_updates", "global_interval", "local_interval")
+"""The schedule's fields; `update_counts` reads some of them, by the schedule's kind and the algorithm (`schedule_fields_read`)."""
+
+
+def schedule_fields_read(config: TrainConfig) -> tuple[str, ...]:
+    """The SCHEDULE_FIELDS that `update_counts` reads for this config: runs differing only in the others train alike."""
+    de = config.algorithm.algo == "de_maddpg"
+    if config.schedule.kind == "interval":
+        return ("global_interval", "local_interval") if de else ("local_interval",)
+    return ("train_every", "global_updates", "local_updates") if de else ("train_every", "baseline_updates")
+
+
 def update_counts(config: TrainConfig) -> tuple[int, int, int]:
     """(segment_steps, critic_steps, actor_steps) of the config's schedule, E envs included;
     segment_steps counts decisions, the config's intervals environment steps (so with action

@@ -40,7 +40,7 @@ def run_alpha(config: TrainConfig) -> float | None:
 
 def series_label(group: Group) -> str:
     """The experiment's label without its α: the runs one line of the α figure joins."""
-    options = group.options_without("alpha")
+    options = group.options_without("alpha", *group.shared)
     return f"{group.variant} [{options}]" if options else group.variant
 
 

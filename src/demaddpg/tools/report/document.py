@@ -15,7 +15,7 @@ from demaddpg.tools.report.figures import PER_SEED_MAX, write_figures
 from demaddpg.tools.report import marl_eval
 from demaddpg.tools.report.pareto import pareto_markdown, pareto_rows, plot_pareto
 from demaddpg.tools.report.paired import baseline_rows, baselines_markdown, paired_markdown, paired_rows
-from demaddpg.tools.report.runs import Group, collect
+from demaddpg.tools.report.runs import Group, collect, shared_protocol
 from demaddpg.tools.report.tables import (
     Table, build_tables, md_table, paper_order, read_paper_tables, table_json, table_markdown, tables_tex,
 )
@@ -31,8 +31,12 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
-             f"directories in {len(groups)} experiments (runs that differ only in seed(s) pooled).", "",
-             "## Tables (the paper's layout, our numbers beside the paper's)", ""]
+             f"directories in {len(groups)} experiments (runs that differ only in seed(s) pooled).", ""]
+    shared = shared_protocol(groups)
+    if shared:
+        lines += ["Every experiment here sets, off the library's defaults, " + ", ".join(f"`{n}={v}`" for n, v in shared)
+                  + " (each where its algorithm's schedule reads it): its protocol, left out of the experiments' labels below.", ""]
+    lines += ["## Tables (the paper's layout, our numbers beside the paper's)", ""]
     for table in tables:
         lines += table_markdown(table, config.rows)
     lines += claim_markdown(claim)
@@ -114,7 +118,7 @@ def write_report(config: ReportConfig) -> dict:
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
               "baselines": baselines, "paired": paired, "claim": claim, "alpha": alpha, "pareto": pareto, "marl_eval": marl_eval.FILE,
               "marl_eval_blocks": [{"file": f, "holds": h} for f, h in block_files], "marl_eval_left_out": left_out,
-              "rliable": section, "notes": notes,
+              "rliable": section, "notes": notes, "shared_protocol": dict(shared_protocol(groups)),
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}
     rundir.atomic_write(os.path.join(out, "report.json"), json.dumps(result, indent=2))
     return result

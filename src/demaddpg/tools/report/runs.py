@@ -15,6 +15,7 @@ import numpy as np
 from demaddpg.tools.report.config import ReportConfig
 from demaddpg.training import rundir
 from demaddpg.training.config import DEFAULT_EPISODE_STEPS, TrainConfig
+from demaddpg.training.schedule import SCHEDULE_FIELDS, schedule_fields_read
 
 SEED_FIELDS = ("seed", "seeds", "run_root", "progress", "preset")
 """Config fields that do not change the experiment: runs differing only in these are pooled."""
@@ -32,6 +33,11 @@ and with discrete actions are two tasks, never paired on the noop returns they s
 BUDGET_FIELDS = ("episodes", "learning_starts", "eval_every", "eval_episodes", "final_eval_episodes")
 """Config fields of the budget and the evaluation, not of the algorithm: a label names them only where they
 tell two experiments of one cell apart."""
+PROTOCOL_FIELDS = ("hidden", "gamma", "tau", "actor_lr", "critic_lr", "grad_clip", "buffer_size", "batch_size",
+                   "num_envs") + SCHEDULE_FIELDS
+"""Config fields of the optimisation protocol (networks, learning rates, batches, the update schedule): one that every
+experiment of a report sets alike off its default is stated once above the tables (`shared_protocol`), not on each
+label; algorithm options (`per`, `global_n_step`, `clip_local_targets`, ...) are named on every label that sets them."""
 EVAL_FILE = re.compile(r"eval__(?P<scenario>.+)__(?P<episodes>\d+)(?P<baselines>__baselines)?\.json")
 
 
@@ -115,10 +121,12 @@ def load_run(path: str) -> Run:
 
 
 def comparable(config: TrainConfig) -> dict:
-    """The config without the fields that do not change the experiment (and, for multi-scenario
-    runs, without `scenario`, which `scenarios` overrides)."""
+    """The config without the fields that do not change the experiment: SEED_FIELDS, the schedule's fields that
+    its kind and algorithm do not read (`schedule_fields_read`), and for multi-scenario runs `scenario`, which
+    `scenarios` overrides."""
     raw = config.options()
-    for name in SEED_FIELDS:
+    read = schedule_fields_read(config)
+    for name in SEED_FIELDS + tuple(f for f in SCHEDULE_FIELDS if f not in read):
         raw.pop(name)
     if config.task.scenarios:
         raw.pop("scenario")
@@ -152,6 +160,9 @@ class Group:
     runs: list[Run]
     named: tuple[tuple[str, str], ...] = ()
     """(option, shown value) of the options that tell this group apart from others sharing its cells."""
+    shared: tuple[str, ...] = ()
+    """Names of `named` protocol options that every group of the report sets alike (`shared_protocol`): stated once
+    above the report's tables, left out of `label`."""
 
     @property
     def options(self) -> str:
@@ -176,7 +187,9 @@ class Group:
 
     @property
     def label(self) -> str:
-        return f"{self.variant} [{self.options}]" if self.options else self.variant
+        """The row's name: the variant with `named`, less the report's shared protocol options."""
+        options = self.options_without(*self.shared)
+        return f"{self.variant} [{options}]" if options else self.variant
 
     @property
     def task(self) -> str:
@@ -215,7 +228,25 @@ def group_runs(runs: list[Run]) -> list[Group]:
     groups = [Group(members) for members in by_key.values()]
     for multi in (False, True):
         label_options([g for g in groups if g.multi == multi])
+    shared = tuple(name for name, _ in shared_protocol(groups))
+    for g in groups:
+        g.shared = shared
     return groups
+
+
+def shared_protocol(groups: list[Group]) -> list[tuple[str, str]]:
+    """(option, shown value) of the PROTOCOL_FIELDS named alike on every group whose config reads the field (a
+    schedule field is read by some algorithms only, `schedule_fields_read`); none for fewer than two groups, whose
+    labels then say what was run on their own."""
+    if len(groups) < 2:
+        return []
+    shared = []
+    for name in PROTOCOL_FIELDS:
+        readers = [g for g in groups if name in comparable(g.config)]
+        values = {dict(g.named).get(name) for g in readers}
+        if readers and len(values) == 1 and None not in values:
+            shared.append((name, values.pop()))
+    return sorted(shared)
 
 
 def label_options(groups: list[Group]) -> None:
@@ -235,12 +266,13 @@ def label_options(groups: list[Group]) -> None:
         buckets[(g.variant, column)].append(_option_fields(g.config))
     fields = [_option_fields(g.config) for g in groups]
     varying = sorted({name for bucket in buckets.values() if len(bucket) > 1 for name in bucket[0]
-                      if len({repr(d[name]) for d in bucket}) > 1}
+                      if len({repr(d.get(name)) for d in bucket}) > 1}
                      | {name for d in fields for name in d
                         if name not in BUDGET_FIELDS + ("scenarios",) and d[name] != default[name]})
     for g in groups:
         values = _option_fields(g.config)
-        g.named = tuple((name, _show(values[name])) for name in varying if values[name] != default[name])
+        g.named = tuple((name, _show(values[name])) for name in varying
+                        if name in values and values[name] != default[name])
 
 
 def _option_fields(config: TrainConfig) -> dict:
@@ -293,6 +325,6 @@ def collect(config: ReportConfig) -> tuple[list[Group], list[str]]:
     return group_runs(finished), notes
 
 
-__all__ = ["BUDGET_FIELDS", "ENV_FIELDS", "EVAL_FILE", "Group", "Run", "SEED_FIELDS", "VARIANT_FIELDS", "as_floats", "collect",
+__all__ = ["BUDGET_FIELDS", "ENV_FIELDS", "EVAL_FILE", "Group", "PROTOCOL_FIELDS", "Run", "SEED_FIELDS", "VARIANT_FIELDS", "as_floats", "collect",
            "comparable", "env_options", "evaluate_missing", "find_run_dirs", "group_runs", "label_options",
-           "learned_evals", "load_run", "scenario_evals", "task_label"]
+           "learned_evals", "load_run", "scenario_evals", "shared_protocol", "task_label"]
