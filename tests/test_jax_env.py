@@ -57,6 +57,24 @@ def test_unlike_agents_are_read_off_their_spaces():
         JaxEnv(jaxmarl.make("MPE_simple_adversary_v3"), "adv", 25, "spread")
 
 
+def test_an_env_that_reports_available_actions_is_trained_with_a_note_saying_they_are_not_applied():
+    """SMAX overrides `get_avail_actions` and Hanabi has `get_legal_moves`; MPE inherits MultiAgentEnv's, which only
+    raises: only the first two get the note, which `train` prints with the plan's."""
+    from demaddpg.envs.jax_env import action_mask_method
+    from demaddpg.training.collectors import jax_trainer
+
+    assert action_mask_method(jaxmarl.make("SMAX")) == "get_avail_actions"
+    assert action_mask_method(jaxmarl.make("hanabi")) == "get_legal_moves"
+    spread = jaxmarl.make("MPE_simple_spread_v3")
+    assert action_mask_method(spread) is None and JaxEnv(spread, "spread", 25).notes == ()
+    smax = JaxEnv(jaxmarl.make("SMAX"), "jaxmarl:SMAX", 25)
+    (note,) = smax.notes
+    assert note.startswith("jaxmarl:SMAX reports available actions (get_avail_actions), which demaddpg does not apply")
+    config = train_config(env="jaxmarl:SMAX", algo="maddpg", seeds=1, episodes=40, batch_size=64, learning_starts=300,
+                          eval_every=20, progress=False)
+    assert note in jax_trainer(config, smax).plan.notes
+
+
 def test_episodes_are_truncated_at_the_episode_length_and_autoreset():
     env = JaxEnv(jaxmarl.make("MPE_simple_spread_v3", action_type="Continuous"), "spread", 5)
     obs, state = env.reset(jax.random.PRNGKey(0))

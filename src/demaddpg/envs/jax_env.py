@@ -79,6 +79,21 @@ def simple_spread_terms(env, inner_state, rewards: jax.Array) -> tuple[jax.Array
     return coverage, -jnp.sum(touching, axis=1).astype(jnp.float32)
 
 
+def action_mask_method(env) -> str | None:
+    """The env's method that reports available actions (JaxMARL's `get_avail_actions`, overridden by SMAX and
+    JaxNav, or Hanabi's `get_legal_moves`), or None where it has none."""
+    if callable(getattr(env, "get_legal_moves", None)):
+        return "get_legal_moves"
+    method = getattr(type(env), "get_avail_actions", None)
+    if method is None:
+        return None
+    for base in type(env).__mro__:
+        if "get_avail_actions" in vars(base):
+            # The base MultiAgentEnv declares it only to raise NotImplementedError.
+            return None if base.__name__ == "MultiAgentEnv" else "get_avail_actions"
+    return None
+
+
 def _infos_reading(env, inner_state, rewards: jax.Array, infos: dict, agents) -> tuple[jax.Array, jax.Array]:
     reported = [jnp.asarray(infos[a]["global_reward"], jnp.float32) for a in agents
                 if isinstance(infos.get(a), dict) and "global_reward" in infos[a]]
@@ -114,6 +129,9 @@ class JaxEnv:
     low: np.ndarray = field(init=False)
     """[N, A] lower bounds of the continuous agents' Boxes (0 where unused)."""
     high: np.ndarray = field(init=False)
+    notes: tuple[str, ...] = field(init=False)
+    """What a run on this env should know that it cannot refuse: an env that reports available actions, whose
+    masks the actors do not apply (`action_mask_method`)."""
 
     def __post_init__(self):
         agents = tuple(getattr(self.env, "agents", ()) or ())
@@ -147,8 +165,14 @@ class JaxEnv:
             else:
                 raise ValueError(f"action space of {agent} is {kind}; Box and Discrete spaces are supported")
         low, high = padded_bounds(sizes, bounds)
+        notes = ()
+        method = action_mask_method(self.env)
+        if method is not None:
+            notes = (f"{self.name} reports available actions ({method}), which demaddpg does not apply: its actors "
+                     "choose among all actions and an unavailable one reaches the env as chosen (what the env does "
+                     "with it is the env's rule)",)
         for name, value in (("agents", agents), ("obs_sizes", tuple(obs_sizes)), ("action_sizes", tuple(sizes)),
-                            ("discrete", tuple(discrete)), ("low", low), ("high", high)):
+                            ("discrete", tuple(discrete)), ("low", low), ("high", high), ("notes", notes)):
             object.__setattr__(self, name, value)
 
     num_agents = property(lambda self: len(self.agents))
@@ -268,5 +292,5 @@ def jaxmarl_factory(name: str) -> Callable[..., object]:
     return factory
 
 
-__all__ = ["JAXMARL_PREFIX", "JaxEnv", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
+__all__ = ["JAXMARL_PREFIX", "JaxEnv", "action_mask_method", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
            "simple_spread_terms"]

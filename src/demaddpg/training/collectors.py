@@ -17,6 +17,7 @@ Shape legend: S seeds, E envs per seed, N agents, O observation, A action, T seg
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import jax
@@ -175,6 +176,7 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
     (`envs.jax_env.JaxEnv`) that steps as they do."""
     env = make_env(config) if env is None else env
     plan = make_plan(config, env.max_steps)
+    plan = dataclasses.replace(plan, notes=plan.notes + getattr(env, "notes", ()))
     spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
                      actions=(getattr(env, "action_sizes", ()), getattr(env, "discrete", ())))
     algo = algorithm(config.algorithm.algo)
