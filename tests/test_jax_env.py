@@ -75,6 +75,36 @@ def test_an_env_that_reports_available_actions_is_trained_with_a_note_saying_the
     assert note in jax_trainer(config, smax).plan.notes
 
 
+def test_each_agents_return_is_evaluated_apart_and_the_sides_of_a_mixed_game_sum_to_the_local_return():
+    """simple_adversary under noop: nobody moves, so each agent's return is 25 times its reward at the reset state,
+    JaxMARL's own `rewards()`; the agents' returns sum to the local return, and the paired per-agent difference is
+    the difference of the per-seed means."""
+    from demaddpg.envs.jax_env import own_env_policies
+    from demaddpg.training.evaluation import paired_differences, policy_summary, scripted_episodes, with_agent_returns
+
+    env = JaxEnv(jaxmarl.make("MPE_simple_adversary_v3", action_type="Continuous"), "adv", 25)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)  # two seeds' test keys
+    policies = own_env_policies(env)
+    noop = with_agent_returns(scripted_episodes(env, policies["noop"], keys, 4), env.agents)
+    rand = with_agent_returns(scripted_episodes(env, policies["random"], keys, 4), env.agents)
+    names = [f"local_return__{a}" for a in ("adversary_0", "agent_0", "agent_1")]
+    assert all(noop[n].shape == (2, 4) for n in names)
+    for s in range(2):
+        for e, episode_key in enumerate(jax.random.split(keys[s], 4)):
+            _, state = env.reset(jax.random.split(episode_key)[0])  # `rollout.episode`'s reset key
+            reward = env.env.rewards(state.inner)
+            for name, agent in zip(names, env.agents):
+                assert noop[name][s, e] == pytest.approx(25 * float(reward[agent]), rel=1e-5, abs=1e-5)
+    for stats in (noop, rand):
+        np.testing.assert_allclose(sum(stats[n] for n in names), stats["local_return"], rtol=1e-5, atol=1e-5)
+    assert not np.allclose(rand[names[0]], noop[names[0]])
+    paired = paired_differences(rand, noop, names)
+    summary = policy_summary(rand, names)
+    for name in names:
+        assert paired[name]["mean"] == pytest.approx(float((rand[name] - noop[name]).mean()), rel=1e-6)
+        assert summary[name]["per_seed"] == pytest.approx(list(rand[name].mean(axis=1)), rel=1e-6)
+
+
 def test_episodes_are_truncated_at_the_episode_length_and_autoreset():
     env = JaxEnv(jaxmarl.make("MPE_simple_spread_v3", action_type="Continuous"), "spread", 5)
     obs, state = env.reset(jax.random.PRNGKey(0))
@@ -114,7 +144,10 @@ def test_a_jaxmarl_run_trains_resumes_bit_exactly_evaluates_and_exports(tmp_path
     final = json.load(open(os.path.join(run_dir, "final_eval.json")))
     assert final["scenario"] == "MPE_simple_speaker_listener_v4" and len(final["global_return"]["per_seed"]) == 2
     out = evaluate_run(run_dir, episodes=6, baselines=True)
-    assert set(out["policies"]) == {"learned", "random", "noop"}
+    assert set(out["policies"]) == {"learned", "random", "noop"} and out["agents"] == ["speaker_0", "listener_0"]
+    for policy in out["policies"].values():  # the agents' own returns sum to the local return, seed by seed
+        np.testing.assert_allclose(np.add(policy["local_return__speaker_0"]["per_seed"], policy["local_return__listener_0"]["per_seed"]),
+                                   policy["local_return"]["per_seed"], rtol=1e-5)
     again = evaluate_run(run_dir, episodes=6, baselines=True)
     assert again["policies"] == out["policies"]  # same keys, same episodes
     other = evaluate_run(run_dir, episodes=6, seed=1)

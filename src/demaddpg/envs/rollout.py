@@ -15,7 +15,7 @@ from demaddpg.envs.heuristics import Policy
 
 
 class EpisodeStats(NamedTuple):
-    """Per-episode results of `evaluate_policy`, each `[E]`."""
+    """Per-episode results of `evaluate_policy`, each `[E]` (`agent_returns` `[E, N]`)."""
 
     global_return: jax.Array  # Σ_t r_g
     local_return: jax.Array  # Σ_i Σ_t r_l,i
@@ -23,6 +23,7 @@ class EpisodeStats(NamedTuple):
     unprotected_threat: jax.Array  # mean over steps of T0 (nothing blocked)
     guards_in_band: jax.Array  # mean over steps of the fraction of guards in the reward band
     vip_progress: jax.Array  # (d_0 − d_end) / d_0 of the VIP's distance d to its goal: 1 there, below 0 pushed back
+    agent_returns: jax.Array  # [E, N]: Σ_t r_l,i of each agent (in a mixed game, each side's own return)
 
 
 def episode(env: Env, policy: Policy, key: jax.Array):
@@ -69,6 +70,7 @@ def episode_stats(env: Env, policy: Policy, key: jax.Array, num_episodes: int) -
             unprotected_threat=jnp.sum(alive * infos["total_threat"]) / steps,
             guards_in_band=jnp.sum(alive * infos["guards_in_band"]) / steps,
             vip_progress=jnp.where(to_goal[0] > 0, (to_goal[0] - last) / jnp.maximum(to_goal[0], 1e-12), 0.0),
+            agent_returns=jnp.sum(alive[:, None] * rewards.local, axis=0),
         )
 
     return jax.vmap(stats)(jax.random.split(key, num_episodes))
@@ -82,7 +84,8 @@ def _returns_only(env, policy: Policy, key: jax.Array) -> EpisodeStats:
     nan = jnp.float32(jnp.nan)
     return EpisodeStats(global_return=jnp.sum(alive * rewards.global_),
                         local_return=jnp.sum(alive[:, None] * rewards.local), residual_threat=nan,
-                        unprotected_threat=nan, guards_in_band=nan, vip_progress=nan)
+                        unprotected_threat=nan, guards_in_band=nan, vip_progress=nan,
+                        agent_returns=jnp.sum(alive[:, None] * rewards.local, axis=0))
 
 
 _evaluate = jax.jit(episode_stats, static_argnums=(0, 1, 3))

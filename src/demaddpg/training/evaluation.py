@@ -51,19 +51,37 @@ BUILT_IN_METRICS = EVAL_METRICS + ("unprotected_threat", "vip_progress")
 share of the VIP's way to its goal it covered, which tells escorting guards from guards that hold it back."""
 
 
+AGENT_METRIC = "local_return__{agent}"
+"""An own env's per-agent metric: agent i's local return Σ_t r_l,i (under `--env-reward infos` its own env reward;
+in a mixed game such as simple_adversary, each side's return, which the summed local return mixes)."""
+
+
+def _metric(per_episode, name: str):
+    """[S, E] of `name` from `EpisodeStats` (an attribute) or from `with_agent_returns`' dict."""
+    return per_episode[name] if isinstance(per_episode, dict) else getattr(per_episode, name)
+
+
+def with_agent_returns(per_episode, agents) -> dict:
+    """EVAL_METRICS of [S, E] `EpisodeStats`, and each agent's local return as `AGENT_METRIC` (own envs)."""
+    out = {m: np.asarray(getattr(per_episode, m)) for m in EVAL_METRICS}
+    returns = np.asarray(per_episode.agent_returns)  # [S, E, N]
+    out.update({AGENT_METRIC.format(agent=a): returns[..., i] for i, a in enumerate(agents)})
+    return out
+
+
 def policy_summary(per_episode, metrics=BUILT_IN_METRICS) -> dict:
     """{metric: {mean, ci95, per_seed}} from [S, E] per-episode stats (CI over seeds)."""
-    return {m: rundir.summary_stats(np.asarray(getattr(per_episode, m)).mean(axis=1)) for m in metrics}
+    return {m: rundir.summary_stats(np.asarray(_metric(per_episode, m)).mean(axis=1)) for m in metrics}
 
 
 def paired_differences(learned, baseline, metrics=BUILT_IN_METRICS) -> dict:
     """learned − baseline on the same episodes: mean and 95% CI over seeds (S >= 2) or over episodes."""
     out = {}
     for m in metrics:
-        diff = np.asarray(getattr(learned, m), np.float64) - np.asarray(getattr(baseline, m), np.float64)  # [S, E]
+        diff = np.asarray(_metric(learned, m), np.float64) - np.asarray(_metric(baseline, m), np.float64)  # [S, E]
         over = diff.mean(axis=1) if diff.shape[0] >= 2 else diff[0]
         out[m] = {"mean": float(diff.mean()) if np.all(np.isfinite(diff)) else None, "ci95": _ci95(over)}
-    out["ci_over"] = "seeds" if np.asarray(getattr(learned, EVAL_METRICS[0])).shape[0] >= 2 else "episodes"
+    out["ci_over"] = "seeds" if np.asarray(_metric(learned, EVAL_METRICS[0])).shape[0] >= 2 else "episodes"
     return out
 
 
@@ -108,14 +126,17 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
     elif config.task.env:
         from demaddpg.envs.jax_env import own_env_policies
 
-        learned = learned_episodes(trainer.spec, trainer.env, actors, keys, episodes)
-        result["policies"] = {"learned": policy_summary(learned, EVAL_METRICS)}
+        agents = trainer.env.agents
+        metrics = EVAL_METRICS + tuple(AGENT_METRIC.format(agent=a) for a in agents)
+        learned = with_agent_returns(learned_episodes(trainer.spec, trainer.env, actors, keys, episodes), agents)
+        result["agents"] = list(agents)
+        result["policies"] = {"learned": policy_summary(learned, metrics)}
         if baselines:
             result["paired"] = {}
             for name, policy in own_env_policies(trainer.env).items():
-                scripted = scripted_episodes(trainer.env, policy, keys, episodes)
-                result["policies"][name] = policy_summary(scripted, EVAL_METRICS)
-                result["paired"][name] = paired_differences(learned, scripted, EVAL_METRICS)
+                scripted = with_agent_returns(scripted_episodes(trainer.env, policy, keys, episodes), agents)
+                result["policies"][name] = policy_summary(scripted, metrics)
+                result["paired"][name] = paired_differences(learned, scripted, metrics)
     else:
         env = make_env(target)
         learned = learned_episodes(trainer.spec, env, actors, keys, episodes)
@@ -168,10 +189,11 @@ def pool_results(results: list[dict]) -> dict:
     if any(p != policies[0] for p in policies):
         raise ValueError("cannot pool runs evaluated with different policies (give --baselines to all or none)")
     concat = lambda policy, metric: [v for r in results for v in r["policies"][policy][metric]["per_seed"]]
-    pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, "run_dir": [r["run_dir"] for r in results],
+    pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, **({"agents": results[0]["agents"]} if "agents" in results[0] else {}),
+              "run_dir": [r["run_dir"] for r in results],
               "seeds": sum(r["seeds"] for r in results),
               "seed_indices": [r.get("seed_indices", list(range(r["seeds"]))) for r in results]}
-    metrics = list(results[0]["policies"]["learned"])
+    metrics = [m for m in results[0]["policies"]["learned"] if all(m in r["policies"]["learned"] for r in results)]
     pooled["policies"] = {policy: {m: rundir.summary_stats(concat(policy, m)) for m in metrics}
                           for policy in results[0]["policies"]}
     if "paired" in results[0]:
@@ -206,4 +228,11 @@ def format_result(result: dict) -> str:
         lines.append(f"  {'− ' + name:10s} " + " ".join(f"{_cell(diff[m], digits(m)):>22s}" for m in metrics))
     if result.get("paired"):
         lines.append(f"  (− rows: learned minus that policy on the same episodes, CI over {next(iter(result['paired'].values()))['ci_over']})")
+    agents = [a for a in result.get("agents", ()) if AGENT_METRIC.format(agent=a) in result["policies"]["learned"]]
+    if agents:
+        lines.append("  each agent's local return (Σ_t r_l,i; a mixed game's sides apart)")
+        lines.append(f"  {'policy':10s} " + " ".join(f"{a:>22s}" for a in agents))
+        rows = [*result["policies"].items(), *(("− " + n, d) for n, d in result.get("paired", {}).items())]
+        for name, stats in rows:
+            lines.append(f"  {name:10s} " + " ".join(f"{_cell(stats[AGENT_METRIC.format(agent=a)], 3):>22s}" for a in agents))
     return "\n".join(lines)
