@@ -219,6 +219,37 @@ def test_global_weight_scales_only_the_global_term():
     np.testing.assert_allclose(weighted, -np.sum(3.0 * np.asarray(q_global) + np.asarray(q_local)), rtol=1e-6)
 
 
+def test_in_a_mixed_game_only_the_teams_actors_ascend_the_global_critic():
+    """`global_team` (False, True): agent 0, an opponent, ascends its local critic alone, agent 1 both critics. The
+    loss is −Σ_i (m_i Q_g + Q_l,i) and agent 0's actor gradient equals the gradient of −Q_l,0 alone, computed by hand
+    through the local critic (and differs from the whole team's)."""
+    spec = make_spec(uvfa=True, global_team=(False, True))
+    learner = de_init(spec, jax.random.key(4))
+    batch = random_batch(jax.random.key(5))
+    q_global, q_local = de_maddpg.actor_objectives(spec, learner.actors, learner, batch)
+    loss = de_maddpg.actor_loss(spec, learner.actors, learner, batch)
+    np.testing.assert_allclose(loss, -(q_global[1] + q_local[0] + q_local[1]), rtol=1e-6)
+    grads = jax.jit(jax.grad(lambda p: de_maddpg.actor_loss(spec, p, learner, batch)))(learner.actors)
+    everyone = jax.jit(jax.grad(lambda p: de_maddpg.actor_loss(make_spec(uvfa=True), p, learner, batch)))(learner.actors)
+    actor_0 = jax.tree.map(lambda x: x[0], learner.actors)
+    local_0 = jax.tree.map(lambda x: x[0], learner.local_critics)
+    expected = jax.tree.map(jnp.zeros_like, actor_0)
+    for j in range(B):
+        o, g = batch.obs[j], batch.goal[j]
+        a_0, pull = jax.vjp(lambda p: actor_apply(spec.actor_model, p, o[0]), actor_0)
+        dq = jax.grad(lambda a: critic_apply(spec.critic_model, local_0, jnp.concatenate([o[0], a, g])))(a_0)
+        (g_theta,) = pull(-dq / B)
+        expected = jax.tree.map(jnp.add, expected, g_theta)
+    for e, got, all_ in zip(jax.tree.leaves(expected), jax.tree.leaves(jax.tree.map(lambda x: x[0], grads)),
+                            jax.tree.leaves(jax.tree.map(lambda x: x[0], everyone))):
+        np.testing.assert_allclose(got, e, rtol=1e-4, atol=1e-6)
+    assert any(not np.allclose(a, e, atol=1e-6) for a, e in zip(
+        jax.tree.leaves(jax.tree.map(lambda x: x[0], everyone)), jax.tree.leaves(expected)))
+    for got, all_ in zip(jax.tree.leaves(jax.tree.map(lambda x: x[1], grads)),
+                         jax.tree.leaves(jax.tree.map(lambda x: x[1], everyone))):
+        np.testing.assert_allclose(got, all_, rtol=1e-5, atol=1e-7)  # the team's actor: as without opponents
+
+
 def test_value_scale_and_grad_norm_balance_divide_each_critic_by_its_own_scale():
     spec = make_spec()
     learner = de_init(spec, jax.random.key(4))

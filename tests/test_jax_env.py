@@ -105,6 +105,33 @@ def test_each_agents_return_is_evaluated_apart_and_the_sides_of_a_mixed_game_sum
         assert summary[name]["per_seed"] == pytest.approx(list(rand[name].mean(axis=1)), rel=1e-6)
 
 
+def test_a_team_names_whose_mean_reward_is_r_g_in_a_mixed_game():
+    """simple_adversary with `--team agent`: r_g is the good agents' mean reward (JaxMARL's own rewards), r_l,i
+    every agent's own; without a team r_g mixes the adversary in; a team naming no agent, a team beside the
+    spread reading, on a built-in scene or on a PettingZoo env is refused."""
+    from demaddpg.training.config import resolve
+
+    env = jaxmarl.make("MPE_simple_adversary_v3", action_type="Continuous")
+    team = JaxEnv(env, "adv", 25, "infos", ("agent",))
+    everyone = JaxEnv(env, "adv", 25)
+    assert team.team_mask == (False, True, True) and everyone.team_mask == (True, True, True)
+    _, state = team.reset(jax.random.PRNGKey(1))
+    actions = jnp.full((3, 5), 0.3)
+    _, next_state, reward, _, _ = team.step(jax.random.PRNGKey(2), state, actions)
+    _, _, reward_all, _, _ = everyone.step(jax.random.PRNGKey(2), state, actions)
+    own = env.rewards(next_state.inner)
+    np.testing.assert_allclose(reward.global_, (own["agent_0"] + own["agent_1"]) / 2, rtol=1e-6)
+    np.testing.assert_allclose(reward_all.global_, (own["adversary_0"] + own["agent_0"] + own["agent_1"]) / 3, rtol=1e-6)
+    np.testing.assert_allclose(reward.local, [own[a] for a in env.agents], rtol=1e-6)
+    assert JaxEnv(env, "adv", 25, "infos", ("adversary_0", "agent_1")).team_mask == (True, False, True)
+    with pytest.raises(ValueError, match="--team 'good' names no agent .*the agents: adversary_0, agent_0, agent_1"):
+        JaxEnv(env, "adv", 25, "infos", ("good",))
+    for options, match in ((dict(env="jaxmarl:MPE_simple_spread_v3", env_reward="spread"), "--env-reward spread"),
+                           (dict(scenario="shopping_mall"), "own environment")):
+        with pytest.raises(ValueError, match=match):
+            resolve(train_config(team=("agent",), **options))
+
+
 def test_episodes_are_truncated_at_the_episode_length_and_autoreset():
     env = JaxEnv(jaxmarl.make("MPE_simple_spread_v3", action_type="Continuous"), "spread", 5)
     obs, state = env.reset(jax.random.PRNGKey(0))

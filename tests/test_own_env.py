@@ -227,6 +227,8 @@ def test_bad_environments_are_rejected_clearly():
         EnvInterface.of(BinaryEnv())
     with pytest.raises(ValueError, match="--uvfa applies to the built-in scenarios only"):
         make_trainer(CONFIG.replace(uvfa=True), LineEnv)
+    with pytest.raises(ValueError, match=r"--team applies to own JAX envs; a PettingZoo env names its team's reward"):
+        make_trainer(CONFIG.replace(team=("left",)), LineEnv)
 
 
 def test_escort_parallel_env_runs_through_the_host_loop():

@@ -66,6 +66,9 @@ class AlgoSpec:
     agents of `action_dim` each (the built-in scenes)."""
     discrete: tuple[bool, ...] = ()
     """Which agents act discretely (a one-hot over their `action_sizes[i]` choices); () for none."""
+    global_team: tuple[bool, ...] = ()
+    """de_maddpg, a mixed game (`--team`): which agents' actors ascend the global critic (the others ascend their
+    local critic alone); () for every agent."""
 
     def replace(self, **changes) -> AlgoSpec:
         """A copy with fields changed, the options of `algorithm` and `de_maddpg` by their own names

@@ -182,17 +182,19 @@ def balance_scales(spec: AlgoSpec, learner: Learner, batch: Transition, own: jax
 
 def actor_loss(spec: AlgoSpec, actors: Params, learner: Learner, batch: Transition,
                key: jax.Array | None = None) -> jax.Array:
-    """−Σ_i mean_B (w Q_g,1 / c_g,i + Q_l,i / c_l,i): eq. 2 with w = 1, c = 1 (`critic_balance="none"`).
+    """−Σ_i mean_B (m_i w Q_g,1 / c_g,i + Q_l,i / c_l,i): eq. 2 with w = 1, c = 1 (`critic_balance="none"`) and m_i = 1;
+    in a mixed game (`spec.global_team`) m_i = 0 for the opponents, whose actors ascend their local critic alone.
 
     Agent i's term depends on actor i only, so one gradient serves all. `key`: the discrete agents' samples.
     """
     own = actor_actions(spec, actors, batch.obs, key)
     q_global, q_local = critic_values(spec, learner, batch, own)
     c_global, c_local = balance_scales(spec, learner, batch, own, q_global, q_local)
+    team = jnp.asarray(spec.global_team, jnp.float32) if spec.global_team else 1.0  # [N]
     if learner.multiplier is not None:  # the Lagrangian of max Q_g s.t. local return >= floor, normalised by 1 + λ
         weight_global, weight_local = constrained_weights(jax.lax.stop_gradient(learner.multiplier))
-        return -jnp.sum(weight_global * q_global.mean(-1) / c_global + weight_local * q_local.mean(-1) / c_local)
-    return -jnp.sum(spec.de_maddpg.global_weight * q_global.mean(-1) / c_global + q_local.mean(-1) / c_local)
+        return -jnp.sum(team * weight_global * q_global.mean(-1) / c_global + weight_local * q_local.mean(-1) / c_local)
+    return -jnp.sum(team * spec.de_maddpg.global_weight * q_global.mean(-1) / c_global + q_local.mean(-1) / c_local)
 
 
 def constrained_weights(multiplier: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -94,12 +94,29 @@ def action_mask_method(env) -> str | None:
     return None
 
 
-def _infos_reading(env, inner_state, rewards: jax.Array, infos: dict, agents) -> tuple[jax.Array, jax.Array]:
-    reported = [jnp.asarray(infos[a]["global_reward"], jnp.float32) for a in agents
+def team_of(agents: tuple[str, ...], team: tuple[str, ...]) -> tuple[bool, ...]:
+    """[N] whether each agent is on the team: its name is, or starts with, an entry of `team` (every agent where
+    `team` is empty); ValueError naming the agents where an entry matches none."""
+    if not team:
+        return (True,) * len(agents)
+    for entry in team:
+        if not any(a == entry or a.startswith(entry) for a in agents):
+            raise ValueError(f"--team {entry!r} names no agent (an agent's name or a prefix of it); the agents: "
+                             f"{', '.join(agents)}")
+    return tuple(any(a == entry or a.startswith(entry) for entry in team) for a in agents)
+
+
+def _infos_reading(env, inner_state, rewards: jax.Array, infos: dict, agents,
+                   team_mask: tuple[bool, ...]) -> tuple[jax.Array, jax.Array]:
+    """(r_g, r_l): r_g the team's mean of info['global_reward'] where the env reports it per agent (or once), else the
+    team's mean reward; r_l,i agent i's reward."""
+    team = [a for a, on in zip(agents, team_mask) if on]
+    reported = [jnp.asarray(infos[a]["global_reward"], jnp.float32) for a in team
                 if isinstance(infos.get(a), dict) and "global_reward" in infos[a]]
     if "global_reward" in infos and not reported:
         reported = [jnp.mean(jnp.asarray(infos["global_reward"], jnp.float32))]
-    return (jnp.mean(jnp.stack(reported)) if reported else rewards.mean()), rewards
+    members = np.flatnonzero(np.asarray(team_mask))
+    return (jnp.mean(jnp.stack(reported)) if reported else rewards[members].mean()), rewards
 
 
 REWARD_READINGS = {
@@ -121,7 +138,11 @@ class JaxEnv:
     """Episode length: every episode is truncated here."""
     reward: str = "infos"
     """A key of REWARD_READINGS."""
+    team: tuple[str, ...] = ()
+    """The agents (names or name prefixes) whose mean reward is r_g (`--team`); () for every agent."""
     agents: tuple[str, ...] = field(init=False)
+    team_mask: tuple[bool, ...] = field(init=False)
+    """[N] which agents form the team (all where `team` is empty)."""
     obs_sizes: tuple[int, ...] = field(init=False)
     action_sizes: tuple[int, ...] = field(init=False)
     """Each agent's action size: its Box's length, or its number of discrete choices."""
@@ -165,6 +186,7 @@ class JaxEnv:
             else:
                 raise ValueError(f"action space of {agent} is {kind}; Box and Discrete spaces are supported")
         low, high = padded_bounds(sizes, bounds)
+        team_mask = team_of(agents, self.team)
         notes = ()
         method = action_mask_method(self.env)
         if method is not None:
@@ -172,7 +194,7 @@ class JaxEnv:
                      "choose among all actions and an unavailable one reaches the env as chosen (what the env does "
                      "with it is the env's rule)",)
         for name, value in (("agents", agents), ("obs_sizes", tuple(obs_sizes)), ("action_sizes", tuple(sizes)),
-                            ("discrete", tuple(discrete)), ("low", low), ("high", high), ("notes", notes)):
+                            ("discrete", tuple(discrete)), ("low", low), ("high", high), ("notes", notes), ("team_mask", team_mask)):
             object.__setattr__(self, name, value)
 
     num_agents = property(lambda self: len(self.agents))
@@ -216,7 +238,8 @@ class JaxEnv:
         if self.reward == "spread":
             global_, local = simple_spread_terms(self.env, inner, own)
         else:
-            global_, local = _infos_reading(self.env, inner, own, infos if isinstance(infos, dict) else {}, self.agents)
+            global_, local = _infos_reading(self.env, inner, own, infos if isinstance(infos, dict) else {}, self.agents,
+                                            self.team_mask)
         t = state.t + 1
         ended = jnp.asarray(dones["__all__"] if "__all__" in dones else jnp.all(jnp.stack(
             [jnp.asarray(dones[a]) for a in self.agents])), bool)
@@ -292,5 +315,5 @@ def jaxmarl_factory(name: str) -> Callable[..., object]:
     return factory
 
 
-__all__ = ["JAXMARL_PREFIX", "JaxEnv", "action_mask_method", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
+__all__ = ["JAXMARL_PREFIX", "JaxEnv", "action_mask_method", "team_of", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
            "simple_spread_terms"]

@@ -178,7 +178,8 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
     plan = make_plan(config, env.max_steps)
     plan = dataclasses.replace(plan, notes=plan.notes + getattr(env, "notes", ()))
     spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
-                     actions=(getattr(env, "action_sizes", ()), getattr(env, "discrete", ())))
+                     actions=(getattr(env, "action_sizes", ()), getattr(env, "discrete", ())),
+                     team=getattr(env, "team_mask", ()))
     algo = algorithm(config.algorithm.algo)
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = make_store_and_train(config, plan, spec, replay)
@@ -285,6 +286,9 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
     if config.de_maddpg.local_constraint is not None:
         raise ValueError("--local-constraint adapts its multiplier inside the jitted collector: the built-in scenes "
                          "and own JAX envs, not a PettingZoo env stepped from Python")
+    if config.task.team:
+        raise ValueError("--team applies to own JAX envs; a PettingZoo env names its team's reward itself "
+                         "(infos[agent]['global_reward'])")
     env_fn = checked_factory(env_fn, config.task.env)
     envs = [checked_factory(lambda: first_env, config.task.env)()] if first_env is not None else []
     envs += [env_fn() for _ in range(s_count * e_count - len(envs))]

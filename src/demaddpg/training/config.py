@@ -63,6 +63,8 @@ class TaskOptions:
     """Own JAX env (--env): how r_g and r_l,i are read: infos (r_g: info['global_reward'] where reported, else the agents' mean reward; r_l,i: agent i's reward) or spread (MPE simple_spread: r_g its coverage term, r_l,i agent i's collision term)."""
     episode_steps: int | None = None
     """Own env (--env): its episode length limit (steps); default 25."""
+    team: tuple[str, ...] = ()
+    """Own JAX env (--env), a mixed game: the agents (names, or name prefixes such as agent) whose mean reward is r_g, DE-MADDPG's team: its global critic learns their reward and only their actors ascend it, while the others (the opponents) ascend their local critic alone; default: every agent."""
     num_guards: int | None = None
     """Environment override: number of bodyguards N (scenario default when unset)."""
     num_bystanders: int | None = None
@@ -290,7 +292,7 @@ def _scenario_names(value: str) -> bool:
 
 OPTION_RULES: dict[str, Rule] = {
     "algo": one_of(ALGOS, "algorithms"), "td3": ANY, "per": ANY, "uvfa": ANY, "scenario": one_of(SCENARIOS, "scenarios"),
-    "env": ANY, "episode_steps": COUNT, "env_kwargs": ANY, "env_reward": ANY,
+    "env": ANY, "episode_steps": COUNT, "env_kwargs": ANY, "env_reward": ANY, "team": ANY,
     "scenarios": Rule(f"comma-separated names of the valid scenarios: {', '.join(SCENARIOS)}", _scenario_names),
     "preset": one_of(PRESETS, "presets"), "seed": SEED, "seeds": COUNT, "episodes": COUNT, "num_envs": COUNT,
     "buffer_size": COUNT, "batch_size": COUNT, "gamma": UNIT, "tau": half_open(0, 1), "actor_lr": POSITIVE,
@@ -416,8 +418,11 @@ def resolve(config: TrainConfig) -> TrainConfig:
                          "step's info, which action repeat averages)")
     if config.exploration.guided_fraction > 0.0 and task.action_space != "force":
         raise ValueError("--guided-fraction needs --action-space force (the greedy blocker's actions are forces)")
-    if not task.env and (task.env_kwargs or task.env_reward != "infos"):
-        raise ValueError("--env-kwargs and --env-reward apply to an own environment (--env) only")
+    if not task.env and (task.env_kwargs or task.env_reward != "infos" or task.team):
+        raise ValueError("--env-kwargs, --env-reward and --team apply to an own environment (--env) only")
+    if task.team and task.env_reward != "infos":
+        raise ValueError(f"--team reads r_g as the team's mean reward (--env-reward infos); --env-reward "
+                         f"{task.env_reward} reads r_g its own way")
     if task.env:
         steps = DEFAULT_EPISODE_STEPS if task.episode_steps is None else task.episode_steps
         return resolve_budget(config.replace(episode_steps=steps), steps)

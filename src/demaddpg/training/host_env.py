@@ -231,7 +231,7 @@ def own_factory(config) -> Callable[[], object]:
 
 
 @functools.lru_cache(maxsize=16)
-def _jax_env(path: str, kwargs: str, reward: str, episode_steps: int, env_fn):
+def _jax_env(path: str, kwargs: str, reward: str, episode_steps: int, env_fn, team: tuple[str, ...] = ()):
     from demaddpg.envs.jax_env import JaxEnv, is_jax_env
 
     try:
@@ -241,7 +241,7 @@ def _jax_env(path: str, kwargs: str, reward: str, episode_steps: int, env_fn):
     if not is_jax_env(env):
         _UNUSED_PROBES[env_fn] = env
         return None
-    return JaxEnv(env, path.rsplit(":", 1)[-1], episode_steps, reward)
+    return JaxEnv(env, path.rsplit(":", 1)[-1], episode_steps, reward, tuple(team))
 
 
 _UNUSED_PROBES: dict = {}
@@ -259,7 +259,7 @@ def own_jax_env(config, env_fn: Callable[[], object] | None = None):
     One object per factory and options, so jitted code compiles once per process."""
     factory = env_fn if env_fn is not None else cached_own_factory(config)
     return _jax_env(config.task.env, repr(sorted(config.task.env_kwargs.items())), config.task.env_reward,
-                    int(config.task.episode_steps or 25), factory)
+                    int(config.task.episode_steps or 25), factory, tuple(config.task.team))
 
 
 _FACTORIES: dict[tuple[str, str], Callable[[], object]] = {}

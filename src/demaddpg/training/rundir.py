@@ -147,8 +147,9 @@ def config_from_dict(raw, check: bool = True) -> TrainConfig:
     if unknown:
         raise ValueError(f"it has options this version does not know: {unknown} "
                          "(a run directory of an older demaddpg?)")
-    if isinstance(flat.get("hidden"), list):
-        flat["hidden"] = tuple(flat["hidden"])
+    for name in ("hidden", "team"):  # JSON keeps tuples as lists
+        if isinstance(flat.get(name), list):
+            flat[name] = tuple(flat[name])
     config = train_config(**flat)
     if check:
         check_config(config)

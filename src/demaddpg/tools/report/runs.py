@@ -26,9 +26,9 @@ ENV_FIELDS = ("num_guards", "num_bystanders", "occlusion", "env_overrides")
 only the entangled reward r = α r_g + (1 − α) r_l that MADDPG and DDPG learn, while every run is
 evaluated on r_g and r_l apart, so runs at any α play the same task (and pair on the same episodes);
 a set α names the row, as a training option does."""
-OWN_ENV_FIELDS = ("env", "env_kwargs", "env_reward", "episode_steps")
-"""An own env's task: its name is the column's (`scenario_label`), and its kwargs, reward reading (off `infos`) and
-episode length (off DEFAULT_EPISODE_STEPS) name the column too, so that runs on, say, simple_spread with continuous
+OWN_ENV_FIELDS = ("env", "env_kwargs", "env_reward", "episode_steps", "team")
+"""An own env's task: its name is the column's (`scenario_label`), and its kwargs, reward reading (off `infos`), team
+(`--team`: whose reward r_g is) and episode length (off DEFAULT_EPISODE_STEPS) name the column too, so that runs on, say, simple_spread with continuous
 and with discrete actions are two tasks, never paired on the noop returns they share."""
 BUDGET_FIELDS = ("episodes", "learning_starts", "eval_every", "eval_episodes", "final_eval_episodes")
 """Config fields of the budget and the evaluation, not of the algorithm: a label names them only where they
@@ -143,6 +143,8 @@ def env_options(config: TrainConfig) -> list[str]:
             options.append(f"env_reward={config.task.env_reward}")
         if config.task.episode_steps not in (None, DEFAULT_EPISODE_STEPS):
             options.append(f"episode_steps={config.task.episode_steps}")
+        if config.task.team:
+            options.append(f"team={'+'.join(config.task.team)}")
     return options
 
 
