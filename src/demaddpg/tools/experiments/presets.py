@@ -219,20 +219,24 @@ BLOCKING_BASE = FIDELITY_BASE.replace(episodes=2000)
 """The blocking grid's cells: the fidelity cell at the 2 000 episodes of `results/grid_2000/` (the line-of-sight
 critic costs about ten times the MLP's update, so the paper's 20 000 episodes are a GPU's budget: `--episodes`)."""
 
-def mpe_scene(name: str, env: str, reward: str = "infos", **env_kwargs: str) -> Scene:
-    """A JaxMARL MPE task as a named scene (`--env jaxmarl:<env> --env-kwargs ... --env-reward <reward>`)."""
-    return Scene(name, (("env", f"jaxmarl:{env}"), ("env_kwargs", dict(env_kwargs)), ("env_reward", reward)))
+def mpe_scene(name: str, env: str, reward: str = "infos", team: tuple[str, ...] = (), **env_kwargs: str) -> Scene:
+    """A JaxMARL MPE task as a named scene (`--env jaxmarl:<env> --env-kwargs ... --env-reward <reward> [--team ...]`)."""
+    team_option = (("team", team),) if team else ()
+    return Scene(name, (("env", f"jaxmarl:{env}"), ("env_kwargs", dict(env_kwargs)), ("env_reward", reward)) + team_option)
 
 
 MPE_SCENES = (
     mpe_scene("spread", "MPE_simple_spread_v3", "spread", action_type="Continuous"),
     mpe_scene("spread_discrete", "MPE_simple_spread_v3", "spread"),
     mpe_scene("speaker_listener", "MPE_simple_speaker_listener_v4"),
-    mpe_scene("adversary", "MPE_simple_adversary_v3", action_type="Continuous"),
+    mpe_scene("adversary", "MPE_simple_adversary_v3", team=("agent",), action_type="Continuous"),
 )
 """Issue 31's MPE tasks on JaxMARL: simple_spread (continuous and discrete actions, read as dual-reward: r_g its
 coverage term, r_l,i each agent's collision term), simple_speaker_listener (discrete, unlike agents) and
-simple_adversary (continuous, a mixed game: r_g the mean of both sides' rewards)."""
+simple_adversary (continuous, a mixed game: `--team agent`, so r_g is the good agents' reward, DE-MADDPG's global
+critic serves them alone and its adversary ascends its local critic, a self-interested learner as in the
+single-critic learners; without a team the global critic would train the adversary on a mean that rewards the good
+agents)."""
 MPE_BASE = train_config(
     episodes=60_000, batch_size=1024, actor_lr=0.01, critic_lr=0.01, gamma=0.95, hidden=(64, 64), tau=0.01,
     num_envs=8, train_every=100, baseline_updates=1, global_updates=2, local_updates=1, learning_starts=1024 * 25,
