@@ -132,6 +132,25 @@ def test_a_team_names_whose_mean_reward_is_r_g_in_a_mixed_game():
             resolve(train_config(team=("agent",), **options))
 
 
+@pytest.mark.slow
+def test_a_team_changes_no_single_critic_learner_and_every_de_maddpg_update():
+    """MADDPG trains each agent on its own reward, so `--team` changes nothing it learns: the same actors bit for bit,
+    only the global return it is evaluated on (now the team's); DE-MADDPG's global critic and actors do change."""
+    config = train_config(env="jaxmarl:MPE_simple_adversary_v3", env_kwargs={"action_type": "Continuous"},
+                          algo="maddpg", seeds=1, episodes=48, num_envs=2, batch_size=32, learning_starts=200,
+                          hidden=(16,), eval_every=24, eval_episodes=2, progress=False)
+    results = {}
+    for algo in ("maddpg", "de_maddpg"):
+        for team in ((), ("agent",)):
+            c = config.replace(algo=algo, team=team)
+            results[algo, team] = train(make_trainer(c), jax.random.key(0))
+    same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    plain, teamed = results["maddpg", ()], results["maddpg", ("agent",)]
+    assert same(plain.state.learner.actors, teamed.state.learner.actors)
+    de_plain, de_team = results["de_maddpg", ()], results["de_maddpg", ("agent",)]
+    assert not same(de_plain.state.learner.actors, de_team.state.learner.actors)
+
+
 def test_episodes_are_truncated_at_the_episode_length_and_autoreset():
     env = JaxEnv(jaxmarl.make("MPE_simple_spread_v3", action_type="Continuous"), "spread", 5)
     obs, state = env.reset(jax.random.PRNGKey(0))
