@@ -84,14 +84,9 @@ def action_mask_method(env) -> str | None:
     JaxNav, or Hanabi's `get_legal_moves`), or None where it has none."""
     if callable(getattr(env, "get_legal_moves", None)):
         return "get_legal_moves"
-    method = getattr(type(env), "get_avail_actions", None)
-    if method is None:
-        return None
-    for base in type(env).__mro__:
-        if "get_avail_actions" in vars(base):
-            # The base MultiAgentEnv declares it only to raise NotImplementedError.
-            return None if base.__name__ == "MultiAgentEnv" else "get_avail_actions"
-    return None
+    owner = next((base for base in type(env).__mro__ if "get_avail_actions" in vars(base)), None)
+    # Every JaxMARL env inherits MultiAgentEnv's declaration, which reports nothing; only an override reports masks.
+    return None if owner is None or owner.__name__ == "MultiAgentEnv" else "get_avail_actions"
 
 
 def team_of(agents: tuple[str, ...], team: tuple[str, ...]) -> tuple[bool, ...]:
@@ -100,23 +95,22 @@ def team_of(agents: tuple[str, ...], team: tuple[str, ...]) -> tuple[bool, ...]:
     if not team:
         return (True,) * len(agents)
     for entry in team:
-        if not any(a == entry or a.startswith(entry) for a in agents):
+        if not any(a.startswith(entry) for a in agents):
             raise ValueError(f"--team {entry!r} names no agent (an agent's name or a prefix of it); the agents: "
                              f"{', '.join(agents)}")
-    return tuple(any(a == entry or a.startswith(entry) for entry in team) for a in agents)
+    return tuple(any(a.startswith(entry) for entry in team) for a in agents)
 
 
 def _infos_reading(env, inner_state, rewards: jax.Array, infos: dict, agents,
                    team_mask: tuple[bool, ...]) -> tuple[jax.Array, jax.Array]:
     """(r_g, r_l): r_g the team's mean of info['global_reward'] where the env reports it per agent (or once), else the
     team's mean reward; r_l,i agent i's reward."""
-    team = [a for a, on in zip(agents, team_mask) if on]
-    reported = [jnp.asarray(infos[a]["global_reward"], jnp.float32) for a in team
-                if isinstance(infos.get(a), dict) and "global_reward" in infos[a]]
+    members = [i for i, on in enumerate(team_mask) if on]
+    reported = [jnp.asarray(infos[agents[i]]["global_reward"], jnp.float32) for i in members
+                if isinstance(infos.get(agents[i]), dict) and "global_reward" in infos[agents[i]]]
     if "global_reward" in infos and not reported:
         reported = [jnp.mean(jnp.asarray(infos["global_reward"], jnp.float32))]
-    members = np.flatnonzero(np.asarray(team_mask))
-    return (jnp.mean(jnp.stack(reported)) if reported else rewards[members].mean()), rewards
+    return (jnp.mean(jnp.stack(reported)) if reported else rewards[np.asarray(members)].mean()), rewards
 
 
 REWARD_READINGS = {

@@ -242,11 +242,11 @@ def shared_protocol(groups: list[Group]) -> list[tuple[str, str]]:
     labels then say what was run on their own."""
     if len(groups) < 2:
         return []
+    read = [(set(comparable(g.config)), dict(g.named)) for g in groups]
     shared = []
     for name in PROTOCOL_FIELDS:
-        readers = [g for g in groups if name in comparable(g.config)]
-        values = {dict(g.named).get(name) for g in readers}
-        if readers and len(values) == 1 and None not in values:
+        values = {named.get(name) for fields, named in read if name in fields}
+        if len(values) == 1 and None not in values:
             shared.append((name, values.pop()))
     return sorted(shared)
 
