@@ -312,6 +312,57 @@ def test_two_multi_scenario_experiments_are_paired_on_each_scenario_they_were_bo
     assert "| de_maddpg+uvfa+td3+per | maddpg+uvfa | street | 2 |" in section
 
 
+def write_agent_baselines(path: str, scenario: str, policies: dict) -> None:
+    """An own env's evaluate --baselines file: policy -> {agent: [S] returns}; global is agent_0's, local the sum."""
+    result = {"agents": ["adversary_0", "agent_0"], "policies": {}}
+    for name, returns in policies.items():
+        entry = {"global_return": stats_of(returns["agent_0"]),
+                 "local_return": stats_of(list(np.sum([returns[a] for a in result["agents"]], axis=0)))}
+        entry.update({f"local_return__{a}": stats_of(returns[a]) for a in result["agents"]})
+        result["policies"][name] = entry
+    with open(os.path.join(path, f"eval__{scenario}__1000__baselines.json"), "w") as f:
+        json.dump(result, f)
+
+
+def test_each_agents_return_and_random_actions_are_tabled_and_paired_per_seed(tmp_path):
+    """A mixed game: each side against noop and random on the same episodes, and X − Y per side; the VIP
+    scenes' files have no random policy and no per-agent returns, so neither reaches their rows."""
+    root = tmp_path / "runs"
+    adversary = train_config(env="jaxmarl:MPE_simple_adversary_v3", env_kwargs={"action_type": "Continuous"},
+                             team=("agent",), episode_steps=25, algo="maddpg", seeds=3)
+    noop = {"adversary_0": [-26.0, -25.0, -24.0], "agent_0": [6.0, 7.0, 5.0]}
+    random = {"adversary_0": [-27.0, -26.0, -25.5], "agent_0": [6.5, 7.5, 5.5]}
+    sides = {"maddpg": {"adversary_0": [-17.0, -16.0, -15.0], "agent_0": [6.0, 6.0, 6.0]},
+             "ddpg": {"adversary_0": [-15.0, -14.0, -16.0], "agent_0": [1.0, -2.0, 3.0]}}
+    for algo, learned in sides.items():
+        path = make_run(root, algo, adversary.replace(algo=algo), learned["agent_0"], [-9.0] * 3)
+        write_agent_baselines(path, "MPE_simple_adversary_v3", {"learned": learned, "noop": noop, "random": random})
+    mall = make_run(root, "mall", MALL, [-4.0, -5.0], [-0.3, -0.5])
+    write_baselines(mall, "shopping_mall", 1000, {"learned": ([-4.0, -5.0], [-0.3, -0.5]), "noop": ([-5.2, -5.4], [-4.0, -4.0])})
+    result = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))
+    rows = {(r["experiment"], r["agent"]): r["returns"] for r in result["agents"]}
+    assert sorted(rows) == [("ddpg", "adversary_0"), ("ddpg", "agent_0"), ("maddpg", "adversary_0"), ("maddpg", "agent_0")]
+    assert rows[("maddpg", "adversary_0")]["learned - noop"]["per_seed"] == pytest.approx([9.0, 9.0, 9.0])
+    assert rows[("maddpg", "adversary_0")]["learned - random"]["per_seed"] == pytest.approx([10.0, 10.0, 10.5])
+    mean, half = t_interval([1.0 - 6.0, -2.0 - 7.0, 3.0 - 5.0])
+    good = rows[("ddpg", "agent_0")]["learned - noop"]
+    assert good["mean"] == pytest.approx(mean) and good["ci95"] == pytest.approx(half)
+    (between,) = [r for r in result["paired"] if r["task"] != "shopping_mall"]
+    assert (between["x"], between["y"]) == ("maddpg", "ddpg")
+    assert between["agents"]["adversary_0"]["per_seed"] == pytest.approx([-2.0, -2.0, 1.0])
+    assert between["agents"]["agent_0"]["per_seed"] == pytest.approx([5.0, 8.0, 3.0])
+    (mall_row,) = [r for r in result["baselines"] if r["task"] == "shopping_mall"]
+    assert "random" not in mall_row["metrics"]["global_return"]
+    (own_row,) = [r for r in result["baselines"] if r["experiment"] == "ddpg"]
+    assert own_row["metrics"]["global_return"]["learned - random"]["per_seed"] == pytest.approx([-5.5, -9.5, -2.5])
+    markdown = open(tmp_path / "out" / "report.md").read()
+    section = markdown.split("## Each agent's return")[1].split("\n## ")[0]
+    assert f"| ddpg | {between['task']} | agent_0 | 3 |" in section
+    assert f"{mean:.2f} ± {half:.2f} (overlaps 0)" in section  # −5.33 ± 8.72: DDPG's good agents, level with noop
+    assert "| maddpg | ddpg |" in section.split("**X − Y per agent**")[1]
+    baselines = markdown.split("## Against the scripted baselines")[1].split("\n## ")[0]
+    assert "| learned − noop | learned − random |" in baselines
+
 def test_the_papers_claim_sets_each_de_maddpg_experiment_against_plain_maddpg_by_its_own_measure(tmp_path):
     """(DE − MADDPG) / |DE| on the paired seeds' means, beside the paper's Table I / III values and measure;
     MADDPG with an option (α 0.9) and DDPG are not the reference; the multi-scenario run is paired per scenario."""

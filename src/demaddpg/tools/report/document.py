@@ -7,6 +7,7 @@ import json
 import os
 
 from demaddpg.stats import rliable_modules
+from demaddpg.tools.report.agents import agent_rows, agents_markdown
 from demaddpg.tools.report.aggregates import rliable_markdown, rliable_section
 from demaddpg.tools.report.alpha import alpha_markdown, alpha_rows, plot_alpha
 from demaddpg.tools.report.claim import claim_markdown, claim_rows
@@ -24,10 +25,10 @@ from demaddpg.training import rundir
 def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Table], figures: dict,
                     baselines: list[dict], section: dict | None, notes: list[str], paired: list[dict],
                     alpha: list[dict] = (), claim: list[dict] = (), marl_blocks: tuple = ((), ()),
-                    pareto: list[dict] = ()) -> str:
+                    pareto: list[dict] = (), agents: list[dict] = ()) -> str:
     """report.md: the tables, the paper's claim (DE-MADDPG against MADDPG per task), the figures (linked), the α
     question and the two families' fronts (where there are), the paired comparisons with the scripted baselines and between experiments,
-    rliable's section, the runs read and the notes."""
+    each agent's (own envs), rliable's section, the runs read and the notes."""
     source = "periodic deterministic evaluation" if config.curves == "eval" else "training episodes"
     lines = [f"# Results: {config.runs}", "",
              f"Regenerate: `{command_of(config)}`. Read from {sum(len(g.runs) for g in groups)} finished run "
@@ -42,8 +43,8 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
     lines += claim_markdown(claim)
     lines += ["## Learning curves", "",
               f"From metrics.csv ({source}). Thick: the mean over seeds; thin: each seed, for experiments of at most "
-              f"{PER_SEED_MAX} seeds; band (more seeds): 95% bootstrap CI of the mean; grey: noop (dashed) and greedy "
-              "(dotted) on the final evaluation's episodes, where the runs have a baselines file.", ""]
+              f"{PER_SEED_MAX} seeds; band (more seeds): 95% bootstrap CI of the mean; grey: noop (dashed), greedy "
+              "(dotted) and random actions (dash-dot) on the final evaluation's episodes, where the runs have a baselines file.", ""]
     lines += [f"![{task}]({names[0]}) ([svg]({names[1]}))" for task, names in figures["curves"]] + [""]
     lines += ["## Stability: one seed per algorithm", "",
               f"Seed #{config.stability_seed} of each algorithm's global-return curve (the paper's stability figure "
@@ -53,6 +54,7 @@ def report_markdown(config: ReportConfig, groups: list[Group], tables: list[Tabl
     lines += pareto_markdown(pareto, figures.get("pareto", []))
     lines += baselines_markdown(baselines)
     lines += paired_markdown(paired)
+    lines += agents_markdown(agents, paired)
     if section is not None:
         lines += rliable_markdown(section, tables, config.rows)
     lines += ["## marl-eval", "", f"[{marl_eval.FILE}]({marl_eval.FILE}): every experiment's evaluation curve and "
@@ -109,14 +111,15 @@ def write_report(config: ReportConfig) -> dict:
     if config.rliable:
         section = {**rliable_section(tables, pairs, config.bootstrap_reps, config.bootstrap_seed),
                    "reps": config.bootstrap_reps, "seed": config.bootstrap_seed}
-    baselines, paired, claim = baseline_rows(groups), paired_rows(groups), claim_rows(groups, paper)
+    baselines, paired, claim, agents = baseline_rows(groups), paired_rows(groups), claim_rows(groups, paper), agent_rows(groups)
     rundir.atomic_write(os.path.join(out, "report.md"), report_markdown(
-        config, groups, tables, figures, baselines, section, notes, paired, alpha, claim, (block_files, left_out), pareto))
+        config, groups, tables, figures, baselines, section, notes, paired, alpha, claim, (block_files, left_out), pareto,
+        agents))
     if "tex" in formats:
         rundir.atomic_write(os.path.join(out, "tables.tex"), tables_tex(config, tables))
     result = {"runs": config.runs, "out": out, "tables": [table_json(t) for t in tables],
               "figures": {k: [n for _, names in v for n in names] for k, v in figures.items()},
-              "baselines": baselines, "paired": paired, "claim": claim, "alpha": alpha, "pareto": pareto, "marl_eval": marl_eval.FILE,
+              "baselines": baselines, "paired": paired, "agents": agents, "claim": claim, "alpha": alpha, "pareto": pareto, "marl_eval": marl_eval.FILE,
               "marl_eval_blocks": [{"file": f, "holds": h} for f, h in block_files], "marl_eval_left_out": left_out,
               "rliable": section, "notes": notes, "shared_protocol": dict(shared_protocol(groups)),
               "groups": [{"label": g.label, "task": g.task, "runs": [r.path for r in g.runs]} for g in groups]}

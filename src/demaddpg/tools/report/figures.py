@@ -21,8 +21,9 @@ PER_SEED_MAX = 3
 interval of two or three seeds says little (Student's t with 1 degree of freedom is 12.7 standard errors)."""
 BAND_REPS, BAND_SEED = 2000, 0
 """Bootstrap replications and seed of the learning-curve bands (the same figure every time)."""
-REFERENCE_STYLE = {"noop": {"color": "0.25", "linestyle": "--"}, "greedy": {"color": "0.25", "linestyle": ":"}}
-"""How each scripted baseline's reference line is drawn."""
+REFERENCE_STYLE = {"noop": {"color": "0.25", "linestyle": "--"}, "greedy": {"color": "0.25", "linestyle": ":"},
+                   "random": {"color": "0.55", "linestyle": "-."}}
+"""How each baseline's reference line is drawn."""
 
 @dataclass
 class Curves:
@@ -131,7 +132,7 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
 
 
 def draw_references(ax, levels: dict, metric: str) -> list:
-    """Horizontal lines of the scripted baselines' `metric`, labelled `noop (-1.88, n=2)`; returns them."""
+    """Horizontal lines of the baselines' `metric`, labelled `noop (-1.88, n=2)`; returns them."""
     lines = []
     for policy, by_metric in levels.items():
         if metric in by_metric:
@@ -204,7 +205,7 @@ def curves_figure(groups: list[Group], task: str, source: str):
     if any(n > PER_SEED_MAX for n in seeds):
         parts.append("band: 95% bootstrap CI of the mean")
     if levels:
-        parts.append("grey: scripted baselines (final-evaluation episodes"
+        parts.append("grey: baselines (final-evaluation episodes"
                      + ("; their mean over the scenarios)" if any(g.multi for g in groups) else ")"))
     fig.suptitle(f"{task}\n" + "; ".join(parts), fontsize=9)
     fig.tight_layout(rect=(0, bottom, 1, 0.98))

@@ -1,4 +1,4 @@
-"""The paired sections: learned guards against the scripted baselines on the same evaluation episodes,
+"""The paired sections: learned policies against the baselines (noop, greedy, random) on the same evaluation episodes,
 and two experiments against each other where they played the same episodes (differences per seed)."""
 
 from __future__ import annotations
@@ -9,9 +9,14 @@ from demaddpg.stats import ci_verdict, paired_stats, summary_stats
 from demaddpg.tools.report.config import METRICS
 from demaddpg.tools.report.runs import Group, as_floats, task_label
 from demaddpg.tools.report.tables import decimals, md_table, value_text
+from demaddpg.training.evaluation import AGENT_METRIC
 
-BASELINES = ("noop", "greedy")
-"""Scripted policies a learned one is judged against, when the evaluation files hold them."""
+AGENT_PREFIX = AGENT_METRIC.format(agent="")
+"""An own env's per-agent metrics are `local_return__<agent>`: this prefix, then the agent's name."""
+
+BASELINES = ("noop", "greedy", "random")
+"""Reference policies a learned one is judged against, where the evaluation files hold them: the built-in scenes'
+scripted noop and greedy, an own env's noop (where it has a zero action) and uniformly random actions."""
 
 
 def baseline_rows(groups: list[Group]) -> list[dict]:
@@ -67,21 +72,16 @@ def _threat_stats(files: list[dict], policies: tuple[str, ...]) -> dict | None:
 def baselines_markdown(rows: list[dict]) -> list[str]:
     lines = ["## Against the scripted baselines (same evaluation episodes)", "",
              "From each run's `eval__<scenario>__<episodes>__baselines.json` (`demaddpg evaluate RUN --baselines`): "
-             "the learned guards, noop and greedy played the very same episodes, so learned − baseline is paired "
+             "the learned policy and the baselines (noop and greedy on the built-in scenes, noop and random actions "
+             "on an own env) played the very same episodes, so learned − baseline is paired "
              "per seed; ± is the 95% t half-width over seeds, and *CI vs 0* says where that interval of the "
              "paired difference lies.", ""]
     if not rows:
         return lines + ["No run directory has a baselines evaluation file.", ""]
+    present = present_baselines([row["metrics"][METRICS[0]] for row in rows])
     for metric in METRICS:
-        header = ["experiment", "task", "seeds", "learned"] + list(BASELINES) + [f"learned − {b}" for b in BASELINES]
-        body = []
-        for row in rows:
-            entry = row["metrics"][metric]
-            cells = [row["experiment"], row["task"], str(len(entry["learned"]["per_seed"])), stat_text(entry["learned"])]
-            cells += [stat_text(entry[b]) if b in entry else "" for b in BASELINES]
-            cells += [f"{stat_text(entry[f'learned - {b}'])} ({ci_verdict(entry[f'learned - {b}'])})"
-                      if b in entry else "" for b in BASELINES]
-            body.append(cells)
+        header = ["experiment", "task", "seeds", "learned"] + present + [f"learned − {b}" for b in present]
+        body = [[row["experiment"], row["task"], *against_baselines(row["metrics"][metric], present)] for row in rows]
         lines += [f"**{metric.replace('_', ' ')}** (CI vs 0 in brackets)", ""] + md_table(header, body) + [""]
     threat_rows = [row for row in rows if "threat" in row]
     if threat_rows:
@@ -111,9 +111,22 @@ def baselines_markdown(rows: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def present_baselines(entries: list[dict]) -> list[str]:
+    """The BASELINES any of `entries` (`baseline_rows`' per-metric dicts) holds: a table's columns."""
+    return [b for b in BASELINES if any(b in entry for entry in entries)]
+
+
+def against_baselines(entry: dict, present: list[str]) -> list[str]:
+    """Table cells of one `baseline_rows` metric entry: seeds, learned, each baseline, learned − each baseline (CI vs 0)."""
+    cells = [str(len(entry["learned"]["per_seed"])), stat_text(entry["learned"])]
+    cells += [stat_text(entry[b]) if b in entry else "" for b in present]
+    return cells + [f"{stat_text(entry[f'learned - {b}'])} ({ci_verdict(entry[f'learned - {b}'])})"
+                    if b in entry else "" for b in present]
+
+
 def seed_values(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, float]]:
-    """(run seed, index) -> {metric: learned value, "noop"/"greedy": that baseline's global return} from
-    the group's baselines files. Seed `index` of a run's key is `split(key(seed), seeds)[index]`, which
+    """(run seed, index) -> {metric: learned value (an own env's per-agent returns too), "noop"/"greedy"/"random":
+    that baseline's global return} from the group's baselines files. Seed `index` of a run's key is `split(key(seed), seeds)[index]`, which
     JAX's partitionable Threefry (the default) draws independently of `seeds`: seed 1 of a 2-seed run
     and of a 4-seed run play the same episodes, and `pair` checks that they did."""
     values = {}
@@ -124,7 +137,7 @@ def seed_values(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, 
         for i, noop in enumerate(policies["noop"]["global_return"]["per_seed"]):
             values[(run.config.run.seed, i)] = {
                 **{b: policies[b]["global_return"]["per_seed"][i] for b in BASELINES if b in policies},
-                **{m: policies["learned"][m]["per_seed"][i] for m in METRICS}}
+                **{m: policies["learned"][m]["per_seed"][i] for m in METRICS + agent_metrics(policies["learned"])}}
     return values
 
 
@@ -146,13 +159,20 @@ def shared_seeds(x: Group, y: Group, scenario: str | None = None) -> tuple[list[
 
 def pair(x: Group, y: Group, scenario: str | None = None) -> dict | None:
     """x − y per seed where both played the same evaluation episodes of `scenario` (`shared_seeds`):
-    {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, or None when they share no episodes."""
+    {"seeds": [[seed, index]], "metrics": {metric: paired_stats}}, and "agents": {agent: paired_stats of its
+    return} where both evaluated each agent's return on all those seeds (own envs), or None when they share no episodes."""
     seeds, xs, ys = shared_seeds(x, y, scenario)
     if not seeds:
         return None
-    return {"seeds": [list(s) for s in seeds],
-            "metrics": {m: paired_stats(as_floats([xs[s][m] for s in seeds]), as_floats([ys[s][m] for s in seeds]))
-                        for m in METRICS}}
+
+    def difference(metric: str) -> dict:
+        return paired_stats(as_floats([xs[s][metric] for s in seeds]), as_floats([ys[s][metric] for s in seeds]))
+
+    out = {"seeds": [list(s) for s in seeds], "metrics": {m: difference(m) for m in METRICS}}
+    agents = [m for m in agent_metrics(xs[seeds[0]]) if all(m in xs[s] and m in ys[s] for s in seeds)]
+    if agents:
+        out["agents"] = {m.removeprefix(AGENT_PREFIX): difference(m) for m in agents}
+    return out
 
 
 def paired_rows(groups: list[Group]) -> list[dict]:
@@ -188,6 +208,11 @@ def paired_markdown(rows: list[dict]) -> list[str]:
     return lines + md_table(header, body) + [""]
 
 
+def agent_metrics(values: dict) -> tuple[str, ...]:
+    """The per-agent metrics (`AGENT_METRIC`) among a policy's metric names, in their order (the env's agents')."""
+    return tuple(m for m in values if m.startswith(AGENT_PREFIX))
+
+
 def stat_text(stats: dict) -> str:
     """`mean ± ci95` of a `summary_stats` dict, to the interval's first significant digit."""
     if stats["mean"] is None:
@@ -195,5 +220,5 @@ def stat_text(stats: dict) -> str:
     return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
 
 
-__all__ = ["BASELINES", "baseline_rows", "baselines_markdown", "pair", "paired_markdown", "paired_rows", "same_episodes",
-           "seed_values", "shared_seeds", "stat_text"]
+__all__ = ["AGENT_PREFIX", "BASELINES", "against_baselines", "agent_metrics", "baseline_rows", "baselines_markdown", "pair",
+           "paired_markdown", "paired_rows", "present_baselines", "same_episodes", "seed_values", "shared_seeds", "stat_text"]
