@@ -115,3 +115,19 @@ def test_a_sweep_plan_reads_a_unit_no_trainer_accepts_unchecked():
     with pytest.raises(ValueError, match="schedule must be one of per-episode, interval, got 'hourly'"):
         config_from_json(bad)
     assert config_from_json(bad, check=False).schedule.kind == "hourly"  # `sweep --status` shows it as failed
+
+
+def test_the_variant_label_names_the_variant_options_off_their_defaults():
+    """What `evaluate` and `ablate` print above their tables: the algorithm's label, then DE-MADDPG's options
+    and α where set off their defaults (the learning rates of a protocol are not the variant's)."""
+    from demaddpg.training.evaluation import format_result
+
+    assert train_config(algo="de_maddpg", td3=True, per=True, actor_lr=0.01).variant_label == "de_maddpg+td3+per"
+    protect = train_config(algo="de_maddpg", td3=True, per=True, global_n_step=5, clip_local_targets=True)
+    assert protect.variant_label == "de_maddpg+td3+per [clip_local_targets=True, global_n_step=5]"
+    assert train_config(algo="maddpg", td3=False, per=False, alpha=0.9).variant_label == "maddpg [alpha=0.9]"
+    stats = {"mean": -1.0, "ci95": 0.5, "per_seed": [-1.5, -0.5]}
+    result = {"run_dir": "r", "algo": protect.algo_label, "variant": protect.variant_label, "trained_on": "street",
+              "scenario": "street", "episodes": 4, "seeds": 2,
+              "policies": {"learned": {"global_return": stats, "local_return": stats}}}
+    assert format_result(result).splitlines()[0].startswith(protect.variant_label + " trained on street")

@@ -206,6 +206,15 @@ class TrainConfig:
         return self.algorithm.label
 
     @property
+    def variant_label(self) -> str:
+        """`algo_label` with the variant options set off their defaults (DE-MADDPG's, and α where given):
+        `de_maddpg+td3+per [global_n_step=5]`, as a report names the experiment."""
+        default = TrainConfig().options()
+        names = ("alpha",) + (group_options("de_maddpg") if self.algorithm.algo == "de_maddpg" else ())
+        off = [f"{name}={self.option(name)}" for name in names if self.option(name) != default[name]]
+        return self.algo_label + (f" [{', '.join(off)}]" if off else "")
+
+    @property
     def scenario_label(self) -> str:
         if self.task.env:
             return self.task.env.rsplit(":", 1)[-1]

@@ -117,7 +117,7 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
                          f"{config.task.env} is a PettingZoo env, stepped from Python")
     keys = streams.streams(run.seed_keys, streams.TEST, seed)
     target = config if scenario is None else config.replace(scenario=scenario, scenarios="")
-    result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label,
+    result = {"run_dir": run_dir, "algo": config.algo_label, "variant": config.variant_label, "trained_on": trainer.env_label,
               "scenario": target.scenario_label, "episodes": episodes, "seed": seed,
               "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices)}
     if config.task.env and trainer.env is None:
@@ -189,7 +189,7 @@ def pool_results(results: list[dict]) -> dict:
     if any(p != policies[0] for p in policies):
         raise ValueError("cannot pool runs evaluated with different policies (give --baselines to all or none)")
     concat = lambda policy, metric: [v for r in results for v in r["policies"][policy][metric]["per_seed"]]
-    pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, **({"agents": results[0]["agents"]} if "agents" in results[0] else {}),
+    pooled = {**{name: results[0][name] for name in POOLED_FIELDS}, **{k: results[0][k] for k in ("variant", "agents") if k in results[0]},
               "run_dir": [r["run_dir"] for r in results],
               "seeds": sum(r["seeds"] for r in results),
               "seed_indices": [r.get("seed_indices", list(range(r["seeds"]))) for r in results]}
@@ -217,7 +217,7 @@ def format_result(result: dict) -> str:
     """A table: one row per policy, and learned − baseline paired differences."""
     ci = "over seeds" if result["seeds"] >= 2 else "one seed: CI over episodes for paired differences only"
     runs = "" if isinstance(result["run_dir"], str) else f", pooled over {len(result['run_dir'])} runs"
-    lines = [f"{result['algo']} trained on {result['trained_on']}, evaluated on {result['scenario']} "
+    lines = [f"{result.get('variant', result['algo'])} trained on {result['trained_on']}, evaluated on {result['scenario']} "
              f"({result['episodes']} episodes x {result['seeds']} seeds{runs}; ± 95% CI {ci})"]
     metrics = [m for m in BUILT_IN_METRICS if m in result["policies"]["learned"]]
     digits = lambda m: 4 if m.endswith("threat") else 3

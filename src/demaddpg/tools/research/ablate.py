@@ -161,7 +161,7 @@ def ablate_run(run_dir: str, agents: tuple[int, ...], features: tuple[int, int],
     keys = streams.streams(run.seed_keys, streams.TEST, seed)
     mask = feature_mask(env.num_agents, env.obs_dim, agents, start, stop)
     intact = learned_episodes(trainer.spec, env, run.actors, keys, episodes)
-    result = {"run_dir": run_dir, "algo": config.algo_label, "trained_on": trainer.env_label, "agents": list(agents),
+    result = {"run_dir": run_dir, "algo": config.algo_label, "variant": config.variant_label, "trained_on": trainer.env_label, "agents": list(agents),
               "agent_names": [names[a] for a in agents], "features": [start, stop], "episodes": episodes, "seed": seed,
               "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices),
               "policies": {"learned": policy_summary(intact, METRICS)}, "worth": {}, "changed": {}}
@@ -193,7 +193,7 @@ def pool_ablations(results: list[dict]) -> dict:
     if any(set(r["policies"]) != set(results[0]["policies"]) for r in results):
         raise ValueError("cannot pool ablations with different modes or yardsticks")
     concat = lambda *path: np.asarray([v for r in results for v in _at(r, path)["per_seed"]], np.float64)
-    pooled = {**{name: results[0][name] for name in POOLED_FIELDS + ("agent_names",)},
+    pooled = {**{name: results[0][name] for name in POOLED_FIELDS + ("agent_names", "variant") if name in results[0]},
               "run_dir": [r["run_dir"] for r in results], "seeds": sum(r["seeds"] for r in results),
               "seed_indices": [r["seed_indices"] for r in results],
               "policies": {p: {m: rundir.summary_stats(concat("policies", p, m)) for m in METRICS}
@@ -221,7 +221,7 @@ def _cell(stats: dict) -> str:
 
 def format_ablation(result: dict) -> str:
     start, stop = result["features"]
-    lines = [f"{result['algo']} on {result['trained_on']}: features {start}:{stop} of {', '.join(result['agent_names'])}'s "
+    lines = [f"{result.get('variant', result['algo'])} on {result['trained_on']}: features {start}:{stop} of {', '.join(result['agent_names'])}'s "
              f"observation{'s' * (len(result['agent_names']) > 1)} ablated ({result['episodes']} episodes x {result['seeds']} seeds; ± 95% CI over "
              f"{'seeds' if result['seeds'] >= 2 else 'episodes'})",
              f"  {'policy':<22}{'global return':>24}{'local return':>24}"]
