@@ -100,6 +100,10 @@ def test_paper_presets_are_the_papers_grids(tmp_path):
     narrow = plan_units(PRESETS["paper-single"], str(tmp_path), WORKERS, seeds=3, episodes=500,
                         scenarios=("street",), variants=("ddpg",))
     assert [(u.id, u.config.schedule.episodes) for u in narrow] == [(f"street/ddpg/seed{k}", 500) for k in range(3)]
+    # --variants runs in the order it names them (the preset lists ddpg last).
+    ordered = plan_units(PRESETS["paper-single"], str(tmp_path), Layout(vmap_seeds=True), scenarios=("street",),
+                         variants=("ddpg", "de_maddpg+td3+per"))
+    assert [u.id for u in ordered] == ["street/ddpg/vmap8", "street/de_maddpg+td3+per/vmap8"]
 
 
 def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp_path):

@@ -36,7 +36,7 @@ class SweepOptions:
     scenarios: tuple[str, ...] = ()
     """Scenarios instead of the preset's (for a multi-scenario preset: the mix trained on and evaluated on)."""
     variants: tuple[str, ...] = ()
-    """Only these variants of the preset (e.g. de_maddpg+td3+per maddpg)."""
+    """Only these variants of the preset, run in the order given (e.g. de_maddpg+td3+per maddpg)."""
     backend: Literal["local", "ray"] = "local"
     """local: processes on this machine; ray: one Ray task per unit (needs demaddpg[ray])."""
     address: str | None = None

@@ -57,7 +57,8 @@ def check_request(preset: SweepPreset, episodes: int | None, seeds: int | None, 
 
 def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None = None, episodes: int | None = None,
                scenarios: tuple[str, ...] = (), variants: tuple[str, ...] = (), first_seed: int = 0) -> list[Unit]:
-    """The sweep's units, cell by cell (scenario-major, variants in the preset's order), seeds within a cell:
+    """The sweep's units, cell by cell (scenario-major; variants in the order `variants` names them, else the preset's),
+    seeds within a cell:
     run seeds first_seed .. first_seed + seeds − 1, one unit each (`seed<k>`) or all vmapped in one (`vmap<S>`,
     or `seed<first>x<S>` from a first seed other than 0)."""
     seeds = preset.seeds if seeds is None else seeds
@@ -65,10 +66,10 @@ def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None 
         preset = dataclasses.replace(preset, episodes=episodes)
     sweep_dir = os.path.abspath(out)
     units = []
+    chosen = sorted((v for v in preset.variants if v.name in variants), key=lambda v: variants.index(v.name)) \
+        if variants else preset.variants
     for scenario in preset.cell_scenarios(tuple(scenarios)):
-        for variant in preset.variants:
-            if variants and variant.name not in variants:
-                continue
+        for variant in chosen:
             config = preset.cell_config(scenario, variant)
             evals = tuple(scenario.split("+")) if preset.multi_scenario else \
                 (config.scenario_label if config.task.env else config.task.scenario,) if preset.evaluate_baselines else ()
