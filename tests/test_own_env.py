@@ -256,3 +256,55 @@ def test_discrete_agents_train_through_the_host_loop_and_store_one_hot_actions()
     assert set(np.unique(actions)) == {0.0, 1.0}
     np.testing.assert_array_equal(actions.sum(-1), 1.0)
     assert np.isfinite(result.history[-1]["critic_loss"]).all()
+
+
+def test_evaluate_baselines_on_a_pettingzoo_env_plays_random_and_noop_on_the_learned_policys_episodes(tmp_path):
+    """`evaluate --baselines` on the host path (issue 31 item 5): noop's returns are worked out by hand from the
+    episodes' reset seeds (standing still, each agent scores 1 − |x_i − g_i| every step of the 10); random
+    plays the same episodes and scores otherwise; learned − baseline is paired per episode (one seed)."""
+    from demaddpg.training import streams
+    from demaddpg.training.evaluation import evaluate_run
+    from demaddpg.training.host_env import reset_seed
+    from demaddpg.training.policy import load_run_actors
+
+    run_dir = train_run(SMALL.replace(env="test_own_env:line_env", run_root=str(tmp_path)))
+    alone = evaluate_run(run_dir, episodes=5)
+    result = evaluate_run(run_dir, episodes=5, baselines=True)
+    assert set(result["policies"]) == {"learned", "random", "noop"} and result["agents"] == ["left", "right"]
+    assert result["policies"]["learned"] == alone["policies"]["learned"]
+    (key,) = streams.streams(load_run_actors(run_dir).seed_keys, streams.TEST, 0)
+    per_agent = []
+    for k in jax.random.split(key, 5):
+        rng = np.random.default_rng(reset_seed(k))
+        x, goal = rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.6, 0.6, 2)
+        per_agent.append(STEPS * (1.0 - np.abs(x - goal)))
+    per_agent = np.array(per_agent)  # [E, 2]
+    noop = result["policies"]["noop"]
+    np.testing.assert_allclose(noop["local_return__left"]["mean"], per_agent[:, 0].mean(), rtol=1e-5)
+    np.testing.assert_allclose(noop["local_return__right"]["mean"], per_agent[:, 1].mean(), rtol=1e-5)
+    np.testing.assert_allclose(noop["local_return"]["mean"], per_agent.sum(1).mean(), rtol=1e-5)
+    assert abs(result["policies"]["random"]["local_return"]["mean"] - noop["local_return"]["mean"]) > 1e-3
+    for name in ("random", "noop"):
+        gap = result["policies"]["learned"]["local_return"]["mean"] - result["policies"][name]["local_return"]["mean"]
+        np.testing.assert_allclose(result["paired"][name]["local_return"]["mean"], gap, rtol=1e-4, atol=1e-6)
+        assert result["paired"][name]["ci_over"] == "episodes"
+    assert os.path.exists(os.path.join(run_dir, "eval__line_env__5__baselines.json"))
+
+
+def test_the_host_yardsticks_act_zero_on_the_env_and_uniformly_over_choices():
+    """noop's policy action reaches a Box env as 0 (policy actions are mapped onto the bounds) and a discrete
+    env as choice 0; random's choices are uniform (4 000 draws over 3 choices, each within 3 standard errors)."""
+    from demaddpg.training.host_env import host_policies
+
+    box = EnvInterface.of(LineEnv())
+    noop = host_policies(box)["noop"](jax.random.key(0), None)
+    assert box.env_actions(noop) == {"left": pytest.approx([0.0]), "right": pytest.approx([0.0])}
+    moves = np.array([host_policies(box)["random"](k, None)[:, 0] for k in jax.random.split(jax.random.key(1), 200)])
+    assert np.all(np.abs(moves) <= 1.0) and abs(moves.mean()) < 0.1 and moves.std() > 0.5
+    choice = EnvInterface.of(ChoiceEnv())
+    policies = host_policies(choice)
+    assert choice.env_actions(policies["noop"](jax.random.key(0), None)) == {"left": 0, "right": 0}
+    draws = np.array([[choice.env_actions(policies["random"](k, None))[a] for a in choice.agents]
+                      for k in jax.random.split(jax.random.key(2), 2000)]).ravel()
+    counts = np.bincount(draws, minlength=3) / draws.size
+    assert np.all(np.abs(counts - 1 / 3) < 3 * np.sqrt(2 / 9 / draws.size))

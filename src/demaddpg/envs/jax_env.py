@@ -250,25 +250,40 @@ class JaxEnv:
     @property
     def has_zero_action(self) -> bool:
         """Every continuous agent's Box holds 0 (discrete agents' choice 0 is MPE's no-op)."""
-        return all(d or (np.all(self.low[i, :s] <= 0) and np.all(self.high[i, :s] >= 0))
-                   for i, (d, s) in enumerate(zip(self.discrete, self.action_sizes)))
+        return holds_zero_action(self.low, self.high, self.action_sizes, self.discrete)
 
     def zero_action(self) -> jax.Array:
-        """[N, A] policy actions that the env receives as its zero action: 0 in every Box, choice 0."""
-        span = np.where(self.high > self.low, self.high - self.low, 1.0)
-        continuous = np.where(np.arange(self.action_dim)[None] < np.asarray(self.action_sizes)[:, None],
-                              -1.0 - 2.0 * self.low / span, 0.0)
-        discrete = np.eye(self.action_dim, dtype=np.float32)[np.zeros(self.num_agents, int)]
-        return jnp.asarray(np.where(np.asarray(self.discrete)[:, None], discrete, continuous), jnp.float32)
+        """[N, A] policy actions that the env receives as its zero action (`zero_policy_action`)."""
+        return jnp.asarray(zero_policy_action(self.low, self.high, self.action_sizes, self.discrete))
 
     def random_action(self, key: jax.Array) -> jax.Array:
-        """[N, A] uniform policy actions: uniform in each Box, a uniform choice for each discrete agent."""
-        k_box, k_choice = jax.random.split(key)
-        mask = jnp.asarray(np.arange(self.action_dim)[None] < np.asarray(self.action_sizes)[:, None], jnp.float32)
-        box = jax.random.uniform(k_box, (self.num_agents, self.action_dim), minval=-1.0, maxval=1.0) * mask
-        choice = jax.random.randint(k_choice, (self.num_agents,), 0, jnp.asarray(self.action_sizes))
-        one_hot = jax.nn.one_hot(choice, self.action_dim)
-        return jnp.where(jnp.asarray(self.discrete)[:, None], one_hot, box)
+        """[N, A] uniform policy actions (`random_policy_action`)."""
+        return random_policy_action(key, self.action_sizes, self.discrete, self.action_dim)
+
+
+def holds_zero_action(low: np.ndarray, high: np.ndarray, sizes, discrete) -> bool:
+    """Whether every continuous agent's Box holds 0 (a discrete agent's choice 0 is MPE's no-op). low, high: [N, A]."""
+    return all(d or (np.all(low[i, :s] <= 0) and np.all(high[i, :s] >= 0)) for i, (d, s) in enumerate(zip(discrete, sizes)))
+
+
+def zero_policy_action(low: np.ndarray, high: np.ndarray, sizes, discrete) -> np.ndarray:
+    """[N, A] float32 policy actions (in [-1, 1], mapped linearly onto each Box) that the env receives as its zero
+    action: 0 in every Box, choice 0 for a discrete agent; the padding 0."""
+    n, width = low.shape
+    span = np.where(high > low, high - low, 1.0)
+    continuous = np.where(np.arange(width)[None] < np.asarray(sizes)[:, None], -1.0 - 2.0 * low / span, 0.0)
+    one_hot = np.eye(width, dtype=np.float32)[np.zeros(n, int)]
+    return np.where(np.asarray(discrete)[:, None], one_hot, continuous).astype(np.float32)
+
+
+def random_policy_action(key: jax.Array, sizes, discrete, width: int) -> jax.Array:
+    """[N, A] uniform policy actions: uniform in each Box, a uniform choice (one-hot) for each discrete agent."""
+    k_box, k_choice = jax.random.split(key)
+    n = len(sizes)
+    mask = jnp.asarray(np.arange(width)[None] < np.asarray(sizes)[:, None], jnp.float32)
+    box = jax.random.uniform(k_box, (n, width), minval=-1.0, maxval=1.0) * mask
+    choice = jax.random.randint(k_choice, (n,), 0, jnp.asarray(sizes))
+    return jnp.where(jnp.asarray(discrete)[:, None], jax.nn.one_hot(choice, width), box)
 
 
 def own_env_policies(env: JaxEnv) -> dict[str, Callable]:
@@ -309,5 +324,5 @@ def jaxmarl_factory(name: str) -> Callable[..., object]:
     return factory
 
 
-__all__ = ["JAXMARL_PREFIX", "JaxEnv", "action_mask_method", "team_of", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
+__all__ = ["JAXMARL_PREFIX", "JaxEnv", "action_mask_method", "holds_zero_action", "random_policy_action", "zero_policy_action", "team_of", "padded_bounds", "JaxEnvState", "REWARD_READINGS", "is_jax_env", "jaxmarl_factory", "own_env_policies",
            "simple_spread_terms"]

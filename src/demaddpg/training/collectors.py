@@ -33,7 +33,7 @@ from demaddpg.envs.rollout import episode_stats
 from demaddpg.training import streams
 from demaddpg.training.config import TrainConfig, make_env
 from demaddpg.training.schedule import Plan, algo_spec, make_plan, per_beta
-from demaddpg.training.state import TrainState, Trainer
+from demaddpg.training.state import HostPlay, TrainState, Trainer
 
 EVAL_METRICS = ("global_return", "local_return", "residual_threat")
 
@@ -280,7 +280,8 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
     """The trainer of a resolved own-env config (`config.task.episode_steps` set) on envs made by `env_fn()`
     (called S * E + 1 times: the training envs and one evaluation env; once less when `first_env`, an env
     `env_fn` made already, is handed in to be the first training env)."""
-    from demaddpg.training.host_env import EnvInterface, checked_factory, evaluate_host, reset_seed, step_env
+    from demaddpg.training.host_env import (EnvInterface, HostEpisodes, checked_factory, evaluate_host, host_episodes,
+                                            host_policies, reset_seed, step_env)
 
     s_count, e_count, episode_steps = config.run.seeds, config.schedule.num_envs, config.task.episode_steps
     if config.de_maddpg.local_constraint is not None:
@@ -328,6 +329,18 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
             per_seed.append(evaluate_host(eval_env, interface, lambda ob: np.asarray(deterministic(seed_actors, ob)),
                                           keys[s], episodes, episode_steps))
         return {m: np.array([r[m] for r in per_seed]) for m in EVAL_METRICS}
+
+    yardsticks = host_policies(interface)
+
+    def play(actors, keys, episodes: int, baseline: str | None = None) -> HostEpisodes:
+        """[S, E] episodes of each seed's deterministic learned policy (`baseline` None) or of the yardstick
+        `baseline` (`host_policies`) on that seed's keys: the same episodes either way."""
+        per_seed = []
+        for s in range(len(keys)):
+            seed_actors = jax.tree.map(lambda x: x[s], actors)
+            policy = (lambda _, ob: np.asarray(deterministic(seed_actors, ob))) if baseline is None else yardsticks[baseline]
+            per_seed.append(host_episodes(eval_env, interface, policy, keys[s], episodes, episode_steps))
+        return HostEpisodes(*(np.stack(field) for field in zip(*per_seed)))
 
     def run_chunk(state: TrainState, chunk_index: int):
         env_keys = [list(jax.random.split(jax.random.fold_in(state.collector[s], chunk_index), e_count))
@@ -395,4 +408,4 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
 
     name = config.task.env or str(getattr(envs[0], "metadata", {}).get("name", type(envs[0]).__name__))
     return Trainer(config=config, plan=plan, spec=spec, init=init, run_chunk=run_chunk, evaluate=evaluate,
-                   env_label=name.rsplit(":", 1)[-1])
+                   env_label=name.rsplit(":", 1)[-1], host=HostPlay(interface.agents, tuple(yardsticks), play))

@@ -112,29 +112,31 @@ def evaluate_run(run_dir: str, episodes: int = 1000, scenario: str | None = None
     trainer, actors, config = run.trainer, run.actors, run.trainer.config
     if config.task.env and scenario is not None:
         raise ValueError("--scenario applies to runs on the built-in scenarios, not to own envs")
-    if config.task.env and baselines and trainer.env is None:
-        raise ValueError("--baselines needs an own env that runs in JAX (a JaxMARL-style MultiAgentEnv); "
-                         f"{config.task.env} is a PettingZoo env, stepped from Python")
     keys = streams.streams(run.seed_keys, streams.TEST, seed)
     target = config if scenario is None else config.replace(scenario=scenario, scenarios="")
     result = {"run_dir": run_dir, "algo": config.algo_label, "variant": config.variant_label, "trained_on": trainer.env_label,
               "scenario": target.scenario_label, "episodes": episodes, "seed": seed,
               "seeds": len(run.seed_indices), "seed_indices": list(run.seed_indices)}
-    if config.task.env and trainer.env is None:
-        per_seed = jax.device_get(trainer.evaluate(actors, keys, episodes))
-        result["policies"] = {"learned": {m: rundir.summary_stats(per_seed[m]) for m in EVAL_METRICS}}
-    elif config.task.env:
-        from demaddpg.envs.jax_env import own_env_policies
+    if config.task.env:
+        # An own env, JAX or PettingZoo: the learned policies and (with `baselines`) random and noop on the same keys.
+        if trainer.env is None:
+            agents, yardsticks = trainer.host.agents, trainer.host.baselines
+            play = lambda name: trainer.host.play(actors, keys, episodes, name)
+        else:
+            from demaddpg.envs.jax_env import own_env_policies
 
-        agents = trainer.env.agents
+            agents, policies = trainer.env.agents, own_env_policies(trainer.env)
+            yardsticks = tuple(policies)
+            play = lambda name: learned_episodes(trainer.spec, trainer.env, actors, keys, episodes) if name is None \
+                else scripted_episodes(trainer.env, policies[name], keys, episodes)
         metrics = EVAL_METRICS + tuple(AGENT_METRIC.format(agent=a) for a in agents)
-        learned = with_agent_returns(learned_episodes(trainer.spec, trainer.env, actors, keys, episodes), agents)
+        learned = with_agent_returns(play(None), agents)
         result["agents"] = list(agents)
         result["policies"] = {"learned": policy_summary(learned, metrics)}
         if baselines:
             result["paired"] = {}
-            for name, policy in own_env_policies(trainer.env).items():
-                scripted = with_agent_returns(scripted_episodes(trainer.env, policy, keys, episodes), agents)
+            for name in yardsticks:
+                scripted = with_agent_returns(play(name), agents)
                 result["policies"][name] = policy_summary(scripted, metrics)
                 result["paired"][name] = paired_differences(learned, scripted, metrics)
     else:

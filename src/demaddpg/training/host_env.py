@@ -2,7 +2,8 @@
 
 Any `pettingzoo.ParallelEnv` with `Box` observations and `Box` or `Discrete` actions trains through the host collector of
 `demaddpg.training.collectors`: `EnvInterface` is what the learner sees of it, `step_env` one
-step reduced to the learner's view, `evaluate_host` a deterministic evaluation.
+step reduced to the learner's view, `host_episodes` a policy's episodes (`evaluate_host` a deterministic
+evaluation's means; `host_policies` the random and noop yardsticks of `evaluate --baselines`).
 
 Rewards: global r_g = mean over agents of `infos[agent]["global_reward"]` (the agents that report
 it) and, when no agent reports one, the mean of the agents' rewards; local r_l,i = agent i's
@@ -25,7 +26,7 @@ import importlib
 import os
 import sys
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import numpy as np
@@ -163,32 +164,66 @@ def reset_seed(key: jax.Array) -> int:
     return int(jax.random.randint(key, (), 0, np.iinfo(np.int32).max))
 
 
-def evaluate_host(env, interface: EnvInterface, policy: Callable[[np.ndarray], np.ndarray], key: jax.Array,
-                 episodes: int, episode_steps: int) -> dict:
-    """Deterministic `policy(obs [N, O]) -> actions [N, A]` on `episodes` episodes seeded from `key`.
+class HostEpisodes(NamedTuple):
+    """Per-episode results of `host_episodes`, each `[E]` float64 (`agent_returns` `[E, N]`), as
+    `envs.rollout.EpisodeStats` holds them; stacked over seeds, `[S, E]`."""
 
-    Means over episodes of Σ_t r_g, Σ_t Σ_i r_l,i and the per-step residual threat (NaN unless
-    the env reports `residual_threat`).
-    """
-    g, l, threat = [], [], []
+    global_return: np.ndarray
+    """Σ_t r_g"""
+    local_return: np.ndarray
+    """Σ_i Σ_t r_l,i"""
+    residual_threat: np.ndarray
+    """the mean over steps of `infos[agent]["residual_threat"]` (NaN where the env reports none)"""
+    agent_returns: np.ndarray
+    """[E, N] Σ_t r_l,i of each agent"""
+
+
+def host_episodes(env, interface: EnvInterface, policy: Callable[[jax.Array, np.ndarray], np.ndarray], key: jax.Array,
+                  episodes: int, episode_steps: int) -> HostEpisodes:
+    """`policy(step_key, obs [N, O]) -> actions [N, A]` on `episodes` episodes seeded from `key`. Episode k resets
+    with `reset_seed(k)` whatever the policy, so every policy given the same key plays the same episodes; its
+    step keys are split from `fold_in(k, 1)` (a deterministic policy ignores them)."""
+    g, l, threat, agents = [], [], [], []
     for k in jax.random.split(key, episodes):
         obs, _ = env.reset(seed=reset_seed(k))
         obs = interface.obs_array(obs)
-        ret_g = ret_l = 0.0
-        threats = []
+        step_keys = jax.random.split(jax.random.fold_in(k, 1), episode_steps)
+        ret_g, ret_agents, threats = 0.0, np.zeros(interface.num_agents, np.float64), []
         for t in range(episode_steps):
-            out = step_env(env, interface, policy(obs), t, episode_steps)
+            out = step_env(env, interface, policy(step_keys[t], obs), t, episode_steps)
             ret_g += out.reward_global
-            ret_l += float(out.reward_local.sum())
+            ret_agents += out.reward_local
             threats.append(out.residual_threat)
             obs = out.next_obs
             if out.over:
                 break
         g.append(ret_g)
-        l.append(ret_l)
+        l.append(ret_agents.sum())
+        agents.append(ret_agents)
         threat.append(np.mean(threats))
-    return {"global_return": np.float32(np.mean(g)), "local_return": np.float32(np.mean(l)),
-            "residual_threat": np.float32(np.mean(threat))}
+    return HostEpisodes(np.asarray(g), np.asarray(l), np.asarray(threat), np.asarray(agents))
+
+
+def evaluate_host(env, interface: EnvInterface, policy: Callable[[np.ndarray], np.ndarray], key: jax.Array,
+                  episodes: int, episode_steps: int) -> dict:
+    """Deterministic `policy(obs [N, O]) -> actions [N, A]` on `host_episodes`' episodes of `key`: the means over
+    episodes of Σ_t r_g, Σ_t Σ_i r_l,i and the per-step residual threat (NaN unless the env reports it)."""
+    stats = host_episodes(env, interface, lambda _, obs: policy(obs), key, episodes, episode_steps)
+    return {m: np.float32(np.mean(getattr(stats, m))) for m in ("global_return", "local_return", "residual_threat")}
+
+
+def host_policies(interface: EnvInterface) -> dict[str, Callable[[jax.Array, np.ndarray], np.ndarray]]:
+    """The yardsticks of an own PettingZoo env, as `host_episodes` policies: `random` (uniform in each Box, a uniform
+    choice for each discrete agent), and `noop` where every Box holds 0 (discrete choice 0), as on own JAX envs."""
+    from demaddpg.envs.jax_env import holds_zero_action, random_policy_action, zero_policy_action
+
+    sizes, discrete = interface.action_sizes, interface.discrete
+    uniform = jax.jit(lambda key: random_policy_action(key, sizes, discrete, interface.action_dim))
+    policies = {"random": lambda key, obs: np.asarray(uniform(key))}
+    if holds_zero_action(interface.low, interface.high, sizes, discrete):
+        zero = zero_policy_action(interface.low, interface.high, sizes, discrete)
+        policies["noop"] = lambda key, obs: zero
+    return policies
 
 
 def load_factory(path: str) -> Callable[[], object]:

@@ -35,6 +35,18 @@ class TrainState:
     """[] int32: segments (rollout + training phase) done, the same for every seed."""
 
 
+class HostPlay(NamedTuple):
+    """What `evaluate --baselines` plays on an own PettingZoo env (`collectors.host_trainer`)."""
+
+    agents: tuple[str, ...]
+    """The env's agents, in the order of the agent axis."""
+    baselines: tuple[str, ...]
+    """The yardsticks it has (`host_env.host_policies`): random, and noop where every Box holds 0."""
+    play: Callable[..., Any]
+    """`play(actors [S], keys [S], episodes, baseline=None) -> host_env.HostEpisodes [S, E]`: the learned
+    policies, or the yardstick `baseline`, on each seed's evaluation episodes."""
+
+
 class Trainer(NamedTuple):
     """A run's pure pieces, PureJaxRL style: `init(run_key)`, `run_chunk(state, chunk)`, `final_eval(state, run_key)`."""
 
@@ -54,6 +66,8 @@ class Trainer(NamedTuple):
     """Scenario label, or the own env's name."""
     env: Any = None
     """The JAX env the collector steps (a built-in `Env` or an own `JaxEnv`); None for own PettingZoo envs."""
+    host: HostPlay | None = None
+    """Own PettingZoo envs: their evaluation episodes, learned or a yardstick's (None for JAX envs)."""
 
     def final_eval(self, state: TrainState, run_key: jax.Array) -> dict:
         """Per-seed evaluation of the final policies on the FINAL_EVAL key stream -> [S] arrays."""
