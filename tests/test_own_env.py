@@ -293,18 +293,24 @@ def test_evaluate_baselines_on_a_pettingzoo_env_plays_random_and_noop_on_the_lea
 
 def test_the_host_yardsticks_act_zero_on_the_env_and_uniformly_over_choices():
     """noop's policy action reaches a Box env as 0 (policy actions are mapped onto the bounds) and a discrete
-    env as choice 0; random's choices are uniform (4 000 draws over 3 choices, each within 3 standard errors)."""
+    env as choice 0; random's actions (the function both paths share) are uniform: 4 000 choices over 3, each
+    share within 3 standard errors of 1/3, and Box actions spread over [-1, 1] with mean 0 and variance 1/3."""
+    from demaddpg.envs.jax_env import random_policy_action
     from demaddpg.training.host_env import host_policies
 
-    box = EnvInterface.of(LineEnv())
-    noop = host_policies(box)["noop"](jax.random.key(0), None)
-    assert box.env_actions(noop) == {"left": pytest.approx([0.0]), "right": pytest.approx([0.0])}
-    moves = np.array([host_policies(box)["random"](k, None)[:, 0] for k in jax.random.split(jax.random.key(1), 200)])
-    assert np.all(np.abs(moves) <= 1.0) and abs(moves.mean()) < 0.1 and moves.std() > 0.5
-    choice = EnvInterface.of(ChoiceEnv())
-    policies = host_policies(choice)
-    assert choice.env_actions(policies["noop"](jax.random.key(0), None)) == {"left": 0, "right": 0}
-    draws = np.array([[choice.env_actions(policies["random"](k, None))[a] for a in choice.agents]
-                      for k in jax.random.split(jax.random.key(2), 2000)]).ravel()
-    counts = np.bincount(draws, minlength=3) / draws.size
-    assert np.all(np.abs(counts - 1 / 3) < 3 * np.sqrt(2 / 9 / draws.size))
+    box, choice = EnvInterface.of(LineEnv()), EnvInterface.of(ChoiceEnv())
+    box_policies, choice_policies = host_policies(box), host_policies(choice)
+    assert box.env_actions(box_policies["noop"](jax.random.key(0), None)) == {"left": pytest.approx([0.0]),
+                                                                              "right": pytest.approx([0.0])}
+    assert choice.env_actions(choice_policies["noop"](jax.random.key(0), None)) == {"left": 0, "right": 0}
+    key = jax.random.key(1)
+    assert choice.env_actions(choice_policies["random"](key, None)) == choice.env_actions(
+        np.asarray(random_policy_action(key, choice.action_sizes, choice.discrete, choice.action_dim)))
+    keys = jax.random.split(jax.random.key(2), 2000)
+    one_hots = np.asarray(jax.vmap(lambda k: random_policy_action(k, (3, 3), (True, True), 3))(keys))
+    np.testing.assert_array_equal(one_hots.sum(-1), 1.0)
+    counts = one_hots.reshape(-1, 3).mean(0)
+    assert np.all(np.abs(counts - 1 / 3) < 3 * np.sqrt(2 / 9 / 4000))
+    moves = np.asarray(jax.vmap(lambda k: random_policy_action(k, (1, 1), (False, False), 1))(keys)).ravel()
+    assert np.all(np.abs(moves) <= 1.0) and abs(moves.mean()) < 3 * np.sqrt(1 / 3 / moves.size)
+    assert abs(moves.var() - 1 / 3) < 0.03
