@@ -116,3 +116,60 @@ def test_padding_never_reaches_an_action_or_a_gradient(algo, td3):
     if action_rows.shape[0] > 1:
         assert np.all(action_rows[1, 2:] == 0)
     assert np.abs(obs_rows[0, :3]).sum() > 0
+
+
+# Availability masks in the observation (SMAX, Hanabi): 2 agents of 4 choices, 3 observations, then the mask.
+AVAIL_O, CHOICES = 3, 4
+
+
+def available_spec(algo: str, td3: bool) -> AlgoSpec:
+    options = AlgorithmOptions(algo=algo, td3=td3, hidden=(16,))
+    return AlgoSpec(algorithm=options, num_agents=2, obs_dim=AVAIL_O + CHOICES, action_dim=CHOICES, goal_dim=1,
+                    critic_steps=2, actor_steps=1, batch_size=8, action_sizes=(CHOICES, CHOICES), discrete=(True, True),
+                    available_in_obs=True)
+
+
+def masked_obs(key, b=8):
+    """[B, 2, O + 4]: random features, then a random mask with choice 0 always open and agent 0's choice 3 never."""
+    k_obs, k_mask = jax.random.split(key)
+    mask = jax.random.bernoulli(k_mask, 0.5, (b, 2, CHOICES)).astype(jnp.float32).at[..., 0].set(1.0)
+    mask = mask.at[:, 0, 3].set(0.0)
+    return jnp.concatenate([jax.random.normal(k_obs, (b, 2, AVAIL_O)), mask], axis=-1)
+
+
+@pytest.mark.parametrize("algo, td3", [("ddpg", False), pytest.param("maddpg", False, marks=pytest.mark.slow),
+                                       pytest.param("matd3", True, marks=pytest.mark.slow), ("de_maddpg", True)])
+def test_an_unavailable_choice_is_never_taken_sampled_or_differentiated(algo, td3):
+    spec = available_spec(algo, td3)
+    module = algorithm(algo)
+    learner = module.init(spec, jax.random.PRNGKey(0))
+    obs, next_obs = masked_obs(jax.random.PRNGKey(1)), masked_obs(jax.random.PRNGKey(2))
+    key = jax.random.PRNGKey(3)
+    for actions, seen in ((policy_actions(spec, learner.actors, obs), obs), (actor_actions(spec, learner.actors, obs, key), obs),
+                          (target_actions(spec, learner.target_actors, next_obs, key), next_obs),
+                          (exploration_actions(spec, learner.actors, obs, key, False, jnp.zeros((8, 2, CHOICES))), obs),
+                          (exploration_actions(spec, learner.actors, obs, key, True, jnp.zeros((8, 2, CHOICES))), obs)):
+        a = np.asarray(actions)
+        np.testing.assert_array_equal(a.sum(-1), 1.0)
+        assert np.all(a * (1.0 - np.asarray(seen[..., -CHOICES:])) == 0), "an unavailable choice was taken"
+
+    actions = jax.nn.one_hot(jnp.zeros((8, 2), int), CHOICES)  # choice 0: open everywhere
+    rewards = jax.random.normal(jax.random.PRNGKey(4), (8, 2))
+    batch = Transition(obs=obs, actions=actions, reward_global=rewards.mean(-1), reward_local=rewards,
+                       reward_total=rewards, next_obs=next_obs, terminated=jnp.zeros((8,)), goal=jnp.ones((8, 1)))
+    out = jax.grad(module.actor_loss, argnums=1)(spec, learner.actors, learner, batch, key)["params"]["output"]
+    # agent 0's choice 3 is closed in every state: no gradient reaches its logit; its open choices get some
+    assert np.all(np.asarray(out["kernel"][0, :, 3]) == 0) and np.all(np.asarray(out["bias"][0, 3]) == 0)
+    assert np.abs(np.asarray(out["kernel"][0, :, :3])).sum() > 0 and np.abs(np.asarray(out["kernel"][1])).sum() > 0
+
+
+def test_exploring_at_random_draws_uniformly_among_the_open_choices():
+    """Acting at random, an agent with choices {0, 2} open draws each half the time (40 000 draws, within 4 SE)."""
+    spec = available_spec("ddpg", False)
+    learner = algorithm("ddpg").init(spec, jax.random.PRNGKey(0))
+    obs = jnp.concatenate([jnp.zeros((2, AVAIL_O)), jnp.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 1.0, 1.0]])], -1)
+    draws = jax.vmap(lambda k: exploration_actions(spec, learner.actors, obs, k, True, jnp.zeros((2, CHOICES))))(
+        jax.random.split(jax.random.PRNGKey(5), 40_000))
+    freq = np.asarray(draws.mean(0))
+    np.testing.assert_array_less(np.abs(freq - [[0.5, 0, 0.5, 0], [0, 1 / 3, 1 / 3, 1 / 3]]),
+                                 4 * np.sqrt(0.25 / 40_000) + 1e-9)

@@ -57,9 +57,9 @@ def test_unlike_agents_are_read_off_their_spaces():
         JaxEnv(jaxmarl.make("MPE_simple_adversary_v3"), "adv", 25, "spread")
 
 
-def test_an_env_that_reports_available_actions_is_trained_with_a_note_saying_they_are_not_applied():
+def test_an_env_that_reports_available_actions_gets_its_mask_in_the_observation_and_a_note():
     """SMAX overrides `get_avail_actions` and Hanabi has `get_legal_moves`; MPE inherits MultiAgentEnv's, which only
-    raises: only the first two get the note, which `train` prints with the plan's."""
+    raises: only the first two get the mask appended to each observation, and the note, which `train` prints."""
     from demaddpg.envs.jax_env import action_mask_method
     from demaddpg.training.collectors import jax_trainer
 
@@ -69,10 +69,86 @@ def test_an_env_that_reports_available_actions_is_trained_with_a_note_saying_the
     assert action_mask_method(spread) is None and JaxEnv(spread, "spread", 25).notes == ()
     smax = JaxEnv(jaxmarl.make("SMAX"), "jaxmarl:SMAX", 25)
     (note,) = smax.notes
-    assert note.startswith("jaxmarl:SMAX reports available actions (get_avail_actions), which demaddpg does not apply")
+    assert note.startswith("jaxmarl:SMAX reports available actions (get_avail_actions): each agent's observation ends")
+    obs, state = smax.reset(jax.random.PRNGKey(0))
+    assert obs.shape == (smax.num_agents, max(smax.obs_sizes) + smax.action_dim)
+    reported = smax.env.get_avail_actions(state.inner)
+    for i, agent in enumerate(smax.agents):
+        np.testing.assert_array_equal(obs[i, -smax.action_dim:], np.asarray(reported[agent], np.float32))
     config = train_config(env="jaxmarl:SMAX", algo="maddpg", seeds=1, episodes=40, batch_size=64, learning_starts=300,
                           eval_every=20, progress=False)
-    assert note in jax_trainer(config, smax).plan.notes
+    trainer = jax_trainer(config, smax)
+    assert note in trainer.plan.notes and trainer.spec.available_in_obs
+
+
+class _Choices:
+    n = 4
+
+
+class _Features:
+    low, high, shape = -np.inf, np.inf, (2,)
+
+
+class GatedChoices:
+    """Two agents of 4 choices; at step t choice k is open to agent i iff k + t + i is even. Taking open choice k
+    pays k / 3, a closed one −1, so a policy that ignored the mask would lose, and uniform play among the open
+    choices earns 1/3 on even steps and 2/3 on odd ones for agent 0 (the reverse for agent 1): 1/2 a step."""
+
+    agents = ["a", "b"]
+
+    def observation_space(self, agent):
+        return _Features()
+
+    def action_space(self, agent):
+        return _Choices()
+
+    def _obs(self, t):
+        return {a: jnp.array([t % 2, i], jnp.float32) for i, a in enumerate(self.agents)}
+
+    def _open(self, t):
+        return {a: ((jnp.arange(4) + t + i) % 2 == 0) for i, a in enumerate(self.agents)}
+
+    def reset(self, key):
+        t = jnp.zeros((), jnp.int32)
+        return self._obs(t), t
+
+    def get_avail_actions(self, t):
+        return {a: m.astype(jnp.int32) for a, m in self._open(t).items()}
+
+    def step_env(self, key, t, actions):
+        open_ = self._open(t)
+        rewards = {a: jnp.where(open_[a][actions[a]], actions[a] / 3.0, -1.0) for a in self.agents}
+        dones = {a: jnp.bool_(False) for a in self.agents} | {"__all__": jnp.bool_(False)}
+        return self._obs(t + 1), t + 1, rewards, dones, {}
+
+
+def test_learners_act_train_and_are_judged_among_the_available_actions_only():
+    from demaddpg.training.collectors import jax_trainer
+    from demaddpg.training.evaluation import learned_episodes, scripted_episodes
+    from demaddpg.envs.jax_env import own_env_policies
+
+    env = JaxEnv(GatedChoices(), "gated", 6)
+    assert env.obs_dim == 2 + 4 and env.available_in_obs
+    obs, state = env.reset(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(obs[:, 2:], [[1, 0, 1, 0], [0, 1, 0, 1]])
+    obs, state, *_ = env.step(jax.random.PRNGKey(1), state, jax.nn.one_hot(jnp.array([0, 1]), 4))
+    np.testing.assert_array_equal(obs[:, 2:], [[0, 1, 0, 1], [1, 0, 1, 0]])
+
+    config = train_config(env="gated", episode_steps=6, algo="matd3", seeds=2, episodes=64, num_envs=2, batch_size=32,
+                          hidden=(16,), learning_starts=120, eval_every=32, eval_episodes=4, final_eval_episodes=4,
+                          progress=False)
+    trainer = jax_trainer(config, env)
+    result = train(trainer, jax.random.key(0))
+    size = int(result.state.buffer.size[0])
+    data = jax.tree.map(lambda x: np.asarray(x)[:, :size], result.state.buffer.data)
+    assert size > 2 * 120  # random actions before learning starts, then the policy's: none ever closed
+    assert np.all(data.actions * (1.0 - data.obs[..., -4:]) == 0) and np.all(data.reward_local >= 0)
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    learned = learned_episodes(trainer.spec, env, result.state.learner.actors, keys, 50)
+    assert np.all(np.asarray(learned.agent_returns) >= 0)
+    random_ = scripted_episodes(env, own_env_policies(env)["random"], keys, 2000)
+    # uniform among the open choices: 1/2 a step, 3 per 6-step episode and agent (the closed ones would cost −1)
+    np.testing.assert_allclose(np.asarray(random_.agent_returns).mean((0, 1)), [3.0, 3.0], atol=0.06)
 
 
 def test_each_agents_return_is_evaluated_apart_and_the_sides_of_a_mixed_game_sum_to_the_local_return():

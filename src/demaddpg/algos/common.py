@@ -69,6 +69,10 @@ class AlgoSpec:
     global_team: tuple[bool, ...] = ()
     """de_maddpg, a mixed game (`--team`): which agents' actors ascend the global critic (the others ascend their
     local critic alone); () for every agent."""
+    available_in_obs: bool = False
+    """The env reports which actions are available (SMAX, Hanabi): the last `action_dim` entries of every agent's
+    observation are its availability mask, 1 where a choice may be taken (`envs.jax_env.JaxEnv`); an actor never
+    chooses, samples or differentiates an unavailable one (`action_mask`)."""
 
     def replace(self, **changes) -> AlgoSpec:
         """A copy with fields changed, the options of `algorithm` and `de_maddpg` by their own names
@@ -93,8 +97,10 @@ class AlgoSpec:
 
     @property
     def masked_actions(self) -> bool:
-        """Whether some agent uses less than `action_dim` continuous entries or acts discretely."""
-        return bool(self.action_sizes) and (any(self.discrete) or min(self.action_sizes) < self.action_dim)
+        """Whether some agent uses less than `action_dim` continuous entries, acts discretely or has actions that
+        may be unavailable."""
+        return self.available_in_obs or (
+            bool(self.action_sizes) and (any(self.discrete) or min(self.action_sizes) < self.action_dim))
 
     @property
     def any_discrete(self) -> bool:
@@ -105,6 +111,14 @@ class AlgoSpec:
         sizes = self.action_sizes or (self.action_dim,) * self.num_agents
         discrete = self.discrete or (False,) * self.num_agents
         return jnp.asarray(action_masks(sizes, self.action_dim)), jnp.asarray(discrete, bool)
+
+    def action_mask(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(mask, discrete) of the actions open at `obs` [..., N, O]: `action_layout`'s padding mask [N, A], times the
+        availability mask the observation ends with where the env reports one ([..., N, A])."""
+        mask, discrete = self.action_layout()
+        if self.available_in_obs:
+            mask = mask * obs[..., -self.action_dim:]
+        return mask, discrete
 
     @property
     def twin(self) -> bool:
@@ -257,7 +271,7 @@ def policy_actions(spec: AlgoSpec, actors: Params, obs: jax.Array) -> jax.Array:
         flat = obs.reshape((-1,) + obs.shape[-2:])
         per_agent = jax.vmap(lambda p, o: actor_apply(spec.actor_model, p, o), in_axes=(0, 1), out_axes=1)
         return per_agent(actors, flat).reshape(lead + (spec.num_agents, spec.action_dim))
-    mask, discrete = spec.action_layout()
+    mask, discrete = spec.action_mask(obs)
     raw = actor_outputs(spec, actors, obs)
     return by_kind(discrete, greedy_one_hot(raw, mask), jnp.tanh(raw) * mask)
 
@@ -267,7 +281,7 @@ def actor_actions(spec: AlgoSpec, actors: Params, obs: jax.Array, key: jax.Array
     straight-through Gumbel-softmax sample (`key` is needed then only). obs: [..., N, O] -> [..., N, A]."""
     if not spec.any_discrete:
         return policy_actions(spec, actors, obs)
-    mask, discrete = spec.action_layout()
+    mask, discrete = spec.action_mask(obs)
     raw = actor_outputs(spec, actors, obs)
     return by_kind(discrete, straight_through_sample(key, raw, mask), jnp.tanh(raw) * mask)
 
@@ -277,7 +291,7 @@ def exploration_actions(spec: AlgoSpec, actors: Params, obs: jax.Array, key: jax
     """Exploration of unlike agents: `continuous` ([..., N, A], the noisy or uniform continuous actions) masked
     to each agent's size, and each discrete agent's one-hot sampled from its policy's categorical, or uniformly
     over its choices while acting at random."""
-    mask, discrete = spec.action_layout()
+    mask, discrete = spec.action_mask(obs)
     raw = actor_outputs(spec, actors, obs)
     sampled = sample_one_hot(key, jnp.where(acting_randomly, jnp.zeros_like(raw), raw), mask)
     return by_kind(discrete, sampled, continuous * mask)
@@ -292,7 +306,7 @@ def target_actions(spec: AlgoSpec, target_actors: Params, next_obs: jax.Array, k
     smoothed = smooth_target_actions(key, a, spec.algorithm.target_noise, spec.algorithm.target_noise_clip)
     if not spec.masked_actions:
         return smoothed
-    mask, discrete = spec.action_layout()
+    mask, discrete = spec.action_mask(next_obs)
     sampled = sample_one_hot(jax.random.fold_in(key, 1), actor_outputs(spec, target_actors, next_obs), mask)
     return by_kind(discrete, sampled, smoothed * mask)
 

@@ -145,8 +145,9 @@ class JaxEnv:
     """[N, A] lower bounds of the continuous agents' Boxes (0 where unused)."""
     high: np.ndarray = field(init=False)
     notes: tuple[str, ...] = field(init=False)
-    """What a run on this env should know that it cannot refuse: an env that reports available actions, whose
-    masks the actors do not apply (`action_mask_method`)."""
+    """What a run on this env should know: that it reports available actions, which the actors obey."""
+    mask_method: str | None = field(init=False)
+    """The env's method that reports available actions (`action_mask_method`), or None."""
 
     def __post_init__(self):
         agents = tuple(getattr(self.env, "agents", ()) or ())
@@ -184,23 +185,39 @@ class JaxEnv:
         notes = ()
         method = action_mask_method(self.env)
         if method is not None:
-            notes = (f"{self.name} reports available actions ({method}), which demaddpg does not apply: its actors "
-                     "choose among all actions and an unavailable one reaches the env as chosen (what the env does "
-                     "with it is the env's rule)",)
+            notes = (f"{self.name} reports available actions ({method}): each agent's observation ends with its "
+                     f"availability mask ({max(sizes)} entries), and the actors choose, sample and differentiate "
+                     "available actions only",)
         for name, value in (("agents", agents), ("obs_sizes", tuple(obs_sizes)), ("action_sizes", tuple(sizes)),
-                            ("discrete", tuple(discrete)), ("low", low), ("high", high), ("notes", notes), ("team_mask", team_mask)):
+                            ("discrete", tuple(discrete)), ("low", low), ("high", high), ("notes", notes),
+                            ("team_mask", team_mask), ("mask_method", method)):
             object.__setattr__(self, name, value)
 
     num_agents = property(lambda self: len(self.agents))
-    obs_dim = property(lambda self: max(self.obs_sizes))
+    available_in_obs = property(lambda self: self.mask_method is not None)
+    """Whether every observation ends with the agent's availability mask (`available`)."""
+    obs_dim = property(lambda self: max(self.obs_sizes) + (self.action_dim if self.available_in_obs else 0))
     action_dim = property(lambda self: max(self.action_sizes))
     goal_dim = 1
     """No scenario goal: a constant one-hot of size 1 (UVFA is refused)."""
 
-    def obs_array(self, obs: dict) -> jax.Array:
-        """`[N, O]`: each agent's flattened observation, zero-padded to `obs_dim`."""
-        rows = [jnp.pad(jnp.ravel(jnp.asarray(obs[a], jnp.float32)), (0, self.obs_dim - s))
-                for a, s in zip(self.agents, self.obs_sizes)]
+    def obs_array(self, obs: dict, inner=None) -> jax.Array:
+        """`[N, O]`: each agent's flattened observation, zero-padded to the longest, then (`available_in_obs`) the
+        availability mask of the env's state `inner`."""
+        longest = max(self.obs_sizes)
+        rows = jnp.stack([jnp.pad(jnp.ravel(jnp.asarray(obs[a], jnp.float32)), (0, longest - s))
+                          for a, s in zip(self.agents, self.obs_sizes)])
+        return jnp.concatenate([rows, self.available(inner)], axis=-1) if self.available_in_obs else rows
+
+    def available(self, inner) -> jax.Array:
+        """`[N, A]` float32: 1 where agent i may take choice k in the env's state `inner` (a continuous agent: its
+        entries), 0 elsewhere and on the padding."""
+        reported = getattr(self.env, self.mask_method)(inner)
+        rows = []
+        for i, agent in enumerate(self.agents):
+            size = self.action_sizes[i]
+            row = jnp.asarray(reported[agent], jnp.float32).ravel()[:size] if self.discrete[i] else jnp.ones((size,))
+            rows.append(jnp.pad(row, (0, self.action_dim - size)))
         return jnp.stack(rows)
 
     def env_actions(self, actions: jax.Array) -> dict:
@@ -221,7 +238,7 @@ class JaxEnv:
     @functools.partial(jax.jit, static_argnums=0)
     def reset(self, key: jax.Array):
         obs, inner = self.env.reset(key)
-        return self.obs_array(obs), JaxEnvState(inner, jnp.zeros((), jnp.int32))
+        return self.obs_array(obs, inner), JaxEnvState(inner, jnp.zeros((), jnp.int32))
 
     @functools.partial(jax.jit, static_argnums=0)
     def step(self, key: jax.Array, state: JaxEnvState, actions: jax.Array):
@@ -239,7 +256,7 @@ class JaxEnv:
             [jnp.asarray(dones[a]) for a in self.agents])), bool)
         done = Done(terminated=ended & (t < self.max_steps), truncated=t >= self.max_steps)
         info = {"residual_threat": jnp.float32(jnp.nan), "total_threat": jnp.float32(jnp.nan)}
-        return self.obs_array(obs), JaxEnvState(inner, t), Reward(global_, local, own), done, info
+        return self.obs_array(obs, inner), JaxEnvState(inner, t), Reward(global_, local, own), done, info
 
     @functools.partial(jax.jit, static_argnums=0)
     def step_autoreset(self, key: jax.Array, state: JaxEnvState, actions: jax.Array):
@@ -256,9 +273,11 @@ class JaxEnv:
         """[N, A] policy actions that the env receives as its zero action (`zero_policy_action`)."""
         return jnp.asarray(zero_policy_action(self.low, self.high, self.action_sizes, self.discrete))
 
-    def random_action(self, key: jax.Array) -> jax.Array:
-        """[N, A] uniform policy actions (`random_policy_action`)."""
-        return random_policy_action(key, self.action_sizes, self.discrete, self.action_dim)
+    def random_action(self, key: jax.Array, obs: jax.Array | None = None) -> jax.Array:
+        """[N, A] uniform policy actions (`random_policy_action`), among the available ones of `obs` [N, O] where
+        the env reports them."""
+        available = obs[:, -self.action_dim:] if self.available_in_obs and obs is not None else None
+        return random_policy_action(key, self.action_sizes, self.discrete, self.action_dim, available)
 
 
 def holds_zero_action(low: np.ndarray, high: np.ndarray, sizes, discrete) -> bool:
@@ -276,20 +295,24 @@ def zero_policy_action(low: np.ndarray, high: np.ndarray, sizes, discrete) -> np
     return np.where(np.asarray(discrete)[:, None], one_hot, continuous).astype(np.float32)
 
 
-def random_policy_action(key: jax.Array, sizes, discrete, width: int) -> jax.Array:
-    """[N, A] uniform policy actions: uniform in each Box, a uniform choice (one-hot) for each discrete agent."""
+def random_policy_action(key: jax.Array, sizes, discrete, width: int, available: jax.Array | None = None) -> jax.Array:
+    """[N, A] uniform policy actions: uniform in each Box, a uniform choice (one-hot) for each discrete agent, among
+    the choices `available` ([N, A], 1 where open) marks where it is given."""
     k_box, k_choice = jax.random.split(key)
     n = len(sizes)
     mask = jnp.asarray(np.arange(width)[None] < np.asarray(sizes)[:, None], jnp.float32)
     box = jax.random.uniform(k_box, (n, width), minval=-1.0, maxval=1.0) * mask
-    choice = jax.random.randint(k_choice, (n,), 0, jnp.asarray(sizes))
+    if available is None:
+        choice = jax.random.randint(k_choice, (n,), 0, jnp.asarray(sizes))
+    else:
+        choice = jax.random.categorical(k_choice, jnp.where(available * mask > 0, 0.0, -1e9))  # as algos.actions.NEG_INF
     return jnp.where(jnp.asarray(discrete)[:, None], jax.nn.one_hot(choice, width), box)
 
 
 def own_env_policies(env: JaxEnv) -> dict[str, Callable]:
     """The yardsticks of an own JAX env, as `envs.heuristics` Policies: `random`, and `noop` where the env has a
     zero action (`has_zero_action`)."""
-    policies = {"random": lambda key, env_, state, obs: env.random_action(key)}
+    policies = {"random": lambda key, env_, state, obs: env.random_action(key, obs)}
     if env.has_zero_action:
         zero = env.zero_action()
         policies["noop"] = lambda key, env_, state, obs: zero

@@ -179,7 +179,7 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
     plan = dataclasses.replace(plan, notes=plan.notes + getattr(env, "notes", ()))
     spec = algo_spec(config, plan, env.num_agents, env.obs_dim, env.action_dim, env.goal_dim,
                      actions=(getattr(env, "action_sizes", ()), getattr(env, "discrete", ())),
-                     team=getattr(env, "team_mask", ()))
+                     team=getattr(env, "team_mask", ()), available_in_obs=getattr(env, "available_in_obs", False))
     algo = algorithm(config.algorithm.algo)
     replay = make_replay(config, spec, capacity_of(config, plan))
     store_and_train = make_store_and_train(config, plan, spec, replay)

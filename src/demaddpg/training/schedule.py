@@ -155,11 +155,12 @@ def needs_layout(config: TrainConfig) -> bool:
 
 def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, action_dim: int, goal_dim: int,
               layout=None, actions: tuple[tuple[int, ...], tuple[bool, ...]] = ((), ()),
-              team: tuple[bool, ...] = ()) -> AlgoSpec:
+              team: tuple[bool, ...] = (), available_in_obs: bool = False) -> AlgoSpec:
     """The static variant of a resolved config. The networks that read the observation's layout are
     handed `layout` (default: `envs.observation_layout` of the config's environment, built here); `actions`
     is (each agent's action size, which agents are discrete) where agents differ (AlgoSpec.action_sizes);
-    `team` which agents DE-MADDPG's global critic serves (AlgoSpec.global_team; () or all True: every agent)."""
+    `team` which agents DE-MADDPG's global critic serves (AlgoSpec.global_team; () or all True: every agent);
+    `available_in_obs` whether observations end with an availability mask (AlgoSpec.available_in_obs)."""
     if layout is None and needs_layout(config):  # resolve refuses these options for an own env
         from demaddpg.envs import observation_layout
 
@@ -174,5 +175,5 @@ def algo_spec(config: TrainConfig, plan: Plan, num_agents: int, obs_dim: int, ac
         batch_size=config.replay.batch_size, layout=layout, num_visible=layout.num_visible if layout is not None else 0,
         local_target_range=(-config.task.action_repeat / (1.0 - config.algorithm.gamma), 0.0) if clip else None,
         action_sizes=tuple(actions[0]), discrete=tuple(actions[1]),
-        global_team=() if all(team) else tuple(bool(t) for t in team),
+        global_team=() if all(team) else tuple(bool(t) for t in team), available_in_obs=available_in_obs,
     )
