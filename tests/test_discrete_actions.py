@@ -48,6 +48,11 @@ OBS_SIZES, SIZES, DISCRETE = (3, 11), (3, 2), (True, False)
 O, A = 11, 5  # the listener's observations; A padded beyond both agents' sizes
 
 
+LEARNERS = [("ddpg", False), pytest.param("maddpg", False, marks=pytest.mark.slow),
+            pytest.param("matd3", True, marks=pytest.mark.slow), ("de_maddpg", True)]
+"""Every learner; MADDPG and MATD3 in the slow suite (DDPG and DE-MADDPG cover both critic kinds fast)."""
+
+
 def spec_of(algo: str, td3: bool) -> AlgoSpec:
     options = AlgorithmOptions(algo=algo, td3=td3, hidden=(16,))
     return AlgoSpec(algorithm=options, num_agents=2, obs_dim=O, action_dim=A, goal_dim=1, critic_steps=2,
@@ -75,8 +80,7 @@ def assert_padding_unused(actions):
     assert np.all(np.abs(a[..., 1, :2]) <= 1.0)
 
 
-@pytest.mark.parametrize("algo, td3", [("ddpg", False), pytest.param("maddpg", False, marks=pytest.mark.slow),
-                                       pytest.param("matd3", True, marks=pytest.mark.slow), ("de_maddpg", True)])
+@pytest.mark.parametrize("algo, td3", LEARNERS)
 def test_padding_never_reaches_an_action_or_a_gradient(algo, td3):
     spec = spec_of(algo, td3)
     module = algorithm(algo)
@@ -137,8 +141,7 @@ def masked_obs(key, b=8):
     return jnp.concatenate([jax.random.normal(k_obs, (b, 2, AVAIL_O)), mask], axis=-1)
 
 
-@pytest.mark.parametrize("algo, td3", [("ddpg", False), pytest.param("maddpg", False, marks=pytest.mark.slow),
-                                       pytest.param("matd3", True, marks=pytest.mark.slow), ("de_maddpg", True)])
+@pytest.mark.parametrize("algo, td3", LEARNERS)
 def test_an_unavailable_choice_is_never_taken_sampled_or_differentiated(algo, td3):
     spec = available_spec(algo, td3)
     module = algorithm(algo)
