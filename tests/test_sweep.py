@@ -100,10 +100,17 @@ def test_paper_presets_are_the_papers_grids(tmp_path):
     narrow = plan_units(PRESETS["paper-single"], str(tmp_path), WORKERS, seeds=3, episodes=500,
                         scenarios=("street",), variants=("ddpg",))
     assert [(u.id, u.config.schedule.episodes) for u in narrow] == [(f"street/ddpg/seed{k}", 500) for k in range(3)]
-    # --variants runs in the order it names them (the preset lists ddpg last).
+    # --variants runs in the order it names them (the preset lists ddpg last); a sweep begun in one order
+    # resumes in another, and a different set of units is still another sweep.
     ordered = plan_units(PRESETS["paper-single"], str(tmp_path), Layout(vmap_seeds=True), scenarios=("street",),
                          variants=("ddpg", "de_maddpg+td3+per"))
     assert [u.id for u in ordered] == ["street/ddpg/vmap8", "street/de_maddpg+td3+per/vmap8"]
+    out, layout = str(tmp_path / "ordered"), Layout(vmap_seeds=True)
+    ordered = plan_units(PRESETS["paper-single"], out, layout, scenarios=("street",), variants=("ddpg", "de_maddpg+td3+per"))
+    write_or_check_plan(out, PRESETS["paper-single"], layout, ordered[::-1], "the first command")
+    write_or_check_plan(out, PRESETS["paper-single"], layout, ordered, "the same units in another order")
+    with pytest.raises(ValueError, match="holds another sweep"):
+        write_or_check_plan(out, PRESETS["paper-single"], layout, ordered[:1], "fewer units")
 
 
 def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp_path):

@@ -102,7 +102,8 @@ def unit_json(unit: Unit) -> dict:
 
 
 def write_or_check_plan(out: str, preset: SweepPreset, layout: Layout, units: list[Unit], command: str) -> None:
-    """Write DIR/sweep.json, or check that the one there plans exactly these units (ValueError if not)."""
+    """Write DIR/sweep.json, or check that the one there plans exactly these units, in any order (ValueError if not):
+    the order is only the one they run in (`--variants` names it)."""
     plan = {"preset": preset.name, "description": preset.description, "layout": layout.name, "command": command,
             "units": [unit_json(u) for u in units]}
     if not os.path.isfile(os.path.join(out, PLAN)):
@@ -112,7 +113,7 @@ def write_or_check_plan(out: str, preset: SweepPreset, layout: Layout, units: li
     # Compared as parsed configs, as train_in compares a run's: an option added to TrainConfig since the
     # sweep began reads back as its default.
     saved, saved_units = load_units(out)
-    if saved_units != units:
+    if {u.id: u for u in saved_units} != {u.id: u for u in units}:
         raise ValueError(f"{out} holds another sweep (preset {saved['preset']!r}, {len(saved['units'])} units, "
                          f"{saved['layout']} layout); finish it with `{saved['command']}` or choose another --out")
 
