@@ -280,8 +280,8 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
     """The trainer of a resolved own-env config (`config.task.episode_steps` set) on envs made by `env_fn()`
     (called S * E + 1 times: the training envs and one evaluation env; once less when `first_env`, an env
     `env_fn` made already, is handed in to be the first training env)."""
-    from demaddpg.training.host_env import (EnvInterface, HostEpisodes, checked_factory, evaluate_host, host_episodes,
-                                            host_policies, reset_seed, step_env)
+    from demaddpg.training.host_env import (EnvInterface, HostEpisodes, checked_factory, host_episodes, host_policies,
+                                            reset_seed, step_env)
 
     s_count, e_count, episode_steps = config.run.seeds, config.schedule.num_envs, config.task.episode_steps
     if config.de_maddpg.local_constraint is not None:
@@ -322,14 +322,6 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
         learner, buffer, key, eval_key, reset_key = jax.vmap(init_seed)(streams.seed_keys(run_key, s_count))
         return TrainState(learner, buffer, key, eval_key, reset_key, jnp.zeros((), jnp.int32))
 
-    def evaluate(actors, keys, episodes: int) -> dict:
-        per_seed = []
-        for s in range(s_count):
-            seed_actors = jax.tree.map(lambda x: x[s], actors)
-            per_seed.append(evaluate_host(eval_env, interface, lambda ob: np.asarray(deterministic(seed_actors, ob)),
-                                          keys[s], episodes, episode_steps))
-        return {m: np.array([r[m] for r in per_seed]) for m in EVAL_METRICS}
-
     yardsticks = host_policies(interface)
 
     def play(actors, keys, episodes: int, baseline: str | None = None) -> HostEpisodes:
@@ -341,6 +333,10 @@ def host_trainer(config: TrainConfig, env_fn: Callable[[], object], first_env=No
             policy = (lambda _, ob: np.asarray(deterministic(seed_actors, ob))) if baseline is None else yardsticks[baseline]
             per_seed.append(host_episodes(eval_env, interface, policy, keys[s], episodes, episode_steps))
         return HostEpisodes(*(np.stack(field) for field in zip(*per_seed)))
+
+    def evaluate(actors, keys, episodes: int) -> dict:
+        played = play(actors, keys, episodes)
+        return {m: getattr(played, m).mean(axis=1).astype(np.float32) for m in EVAL_METRICS}
 
     def run_chunk(state: TrainState, chunk_index: int):
         env_keys = [list(jax.random.split(jax.random.fold_in(state.collector[s], chunk_index), e_count))

@@ -2,8 +2,8 @@
 
 Any `pettingzoo.ParallelEnv` with `Box` observations and `Box` or `Discrete` actions trains through the host collector of
 `demaddpg.training.collectors`: `EnvInterface` is what the learner sees of it, `step_env` one
-step reduced to the learner's view, `host_episodes` a policy's episodes (`evaluate_host` a deterministic
-evaluation's means; `host_policies` the random and noop yardsticks of `evaluate --baselines`).
+step reduced to the learner's view, `host_episodes` a policy's episodes (a deterministic evaluation's, or those
+of `host_policies`, the random and noop yardsticks of `evaluate --baselines`).
 
 Rewards: global r_g = mean over agents of `infos[agent]["global_reward"]` (the agents that report
 it) and, when no agent reports one, the mean of the agents' rewards; local r_l,i = agent i's
@@ -202,14 +202,6 @@ def host_episodes(env, interface: EnvInterface, policy: Callable[[jax.Array, np.
         agents.append(ret_agents)
         threat.append(np.mean(threats))
     return HostEpisodes(np.asarray(g), np.asarray(l), np.asarray(threat), np.asarray(agents))
-
-
-def evaluate_host(env, interface: EnvInterface, policy: Callable[[np.ndarray], np.ndarray], key: jax.Array,
-                  episodes: int, episode_steps: int) -> dict:
-    """Deterministic `policy(obs [N, O]) -> actions [N, A]` on `host_episodes`' episodes of `key`: the means over
-    episodes of Σ_t r_g, Σ_t Σ_i r_l,i and the per-step residual threat (NaN unless the env reports it)."""
-    stats = host_episodes(env, interface, lambda _, obs: policy(obs), key, episodes, episode_steps)
-    return {m: np.float32(np.mean(getattr(stats, m))) for m in ("global_return", "local_return", "residual_threat")}
 
 
 def host_policies(interface: EnvInterface) -> dict[str, Callable[[jax.Array, np.ndarray], np.ndarray]]:

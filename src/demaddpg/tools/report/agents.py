@@ -4,11 +4,11 @@ simple_adversary the summed local return adds the two sides' opposed rewards, so
 
 from __future__ import annotations
 
-from demaddpg.stats import ci_verdict, paired_stats, summary_stats
+from demaddpg.stats import ci_verdict
 from demaddpg.tools.report.paired import (
-    AGENT_PREFIX, BASELINES, against_baselines, agent_metrics, present_baselines, stat_text,
+    AGENT_PREFIX, BASELINES, against_baselines, agent_metrics, baseline_entry, present_baselines, stat_text,
 )
-from demaddpg.tools.report.runs import Group, as_floats
+from demaddpg.tools.report.runs import Group
 from demaddpg.tools.report.tables import md_table
 
 
@@ -28,14 +28,8 @@ def agent_rows(groups: list[Group]) -> list[dict]:
         metrics = [m for m in agent_metrics(files[0]["learned"]) if all(m in f["learned"] for f in files)]
         names = [b for b in BASELINES if all(b in f and all(m in f[b] for m in metrics) for f in files)]
         for metric in metrics:
-            learned = as_floats([v for f in files for v in f["learned"][metric]["per_seed"]])
-            returns = {"learned": summary_stats(learned)}
-            for b in names:
-                baseline = as_floats([v for f in files for v in f[b][metric]["per_seed"]])
-                returns[b] = summary_stats(baseline)
-                returns[f"learned - {b}"] = paired_stats(learned, baseline)
             rows.append({"experiment": g.label, "task": g.task, "agent": metric.removeprefix(AGENT_PREFIX),
-                         "runs_without": len(g.runs) - len(files), "returns": returns})
+                         "runs_without": len(g.runs) - len(files), "returns": baseline_entry(files, metric, names)})
     return rows
 
 

@@ -34,18 +34,24 @@ def baseline_rows(groups: list[Group]) -> list[dict]:
             row = {"experiment": g.label, "task": task_label(g.config, scenario) if g.multi else g.task,
                    "runs_without": len(g.runs) - len(files), "metrics": {}}
             for metric in METRICS:
-                learned = as_floats([v for f in files for v in f["learned"][metric]["per_seed"]])
-                entry = {"learned": summary_stats(learned)}
-                for b in names:
-                    baseline = as_floats([v for f in files for v in f[b][metric]["per_seed"]])
-                    entry[b] = summary_stats(baseline)
-                    entry[f"learned - {b}"] = paired_stats(learned, baseline)
-                row["metrics"][metric] = entry
+                row["metrics"][metric] = baseline_entry(files, metric, names)
             threat = _threat_stats(files, ("learned",) + tuple(names))
             if threat is not None:
                 row["threat"] = threat
             rows.append(row)
     return rows
+
+
+def baseline_entry(files: list[dict], metric: str, names: list[str]) -> dict:
+    """{"learned": summary_stats, baseline: summary_stats, "learned - <baseline>": paired_stats} of `metric` over
+    every seed of the baselines files `files`, for each baseline in `names`."""
+    learned = as_floats([v for f in files for v in f["learned"][metric]["per_seed"]])
+    entry = {"learned": summary_stats(learned)}
+    for b in names:
+        baseline = as_floats([v for f in files for v in f[b][metric]["per_seed"]])
+        entry[b] = summary_stats(baseline)
+        entry[f"learned - {b}"] = paired_stats(learned, baseline)
+    return entry
 
 
 THREATS = ("residual_threat", "unprotected_threat")
@@ -220,5 +226,5 @@ def stat_text(stats: dict) -> str:
     return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
 
 
-__all__ = ["AGENT_PREFIX", "BASELINES", "against_baselines", "agent_metrics", "baseline_rows", "baselines_markdown", "pair",
+__all__ = ["AGENT_PREFIX", "BASELINES", "against_baselines", "agent_metrics", "baseline_entry", "baseline_rows", "baselines_markdown", "pair",
            "paired_markdown", "paired_rows", "present_baselines", "same_episodes", "seed_values", "shared_seeds", "stat_text"]
