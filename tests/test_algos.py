@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from demaddpg.algos import baselines, de_maddpg
-from demaddpg.algos.common import AlgoSpec, smooth_target_actions, td_target
+from demaddpg.algos.common import AlgoSpec, policy_actions, smooth_target_actions, td_target
 from demaddpg.algos.networks import actor_apply, critic_apply
 from demaddpg.algos.options import AlgorithmOptions
 from demaddpg.algos.replay import Transition, prioritised_replay, uniform_replay
@@ -254,7 +254,7 @@ def test_value_scale_and_grad_norm_balance_divide_each_critic_by_its_own_scale()
     spec = make_spec()
     learner = de_init(spec, jax.random.key(4))
     batch = random_batch(jax.random.key(5), 8)
-    own = de_maddpg.policy_actions(spec, learner.actors, batch.obs)
+    own = policy_actions(spec, learner.actors, batch.obs)
     q_global, q_local = (np.asarray(q) for q in de_maddpg.critic_values(spec, learner, batch, own))  # [N, B]
     value = de_maddpg.actor_loss(spec.replace(critic_balance="value-scale"), learner.actors, learner, batch)
     expected = -np.sum(q_global.mean(-1) / (q_global.std(-1) + 1e-6) + q_local.mean(-1) / (q_local.std(-1) + 1e-6))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from demaddpg.algos import algorithm
+from demaddpg.algos import common as algos_common
 from demaddpg.algos.actions import NEG_INF, action_masks, sample_one_hot, straight_through_sample
 from demaddpg.algos.common import AlgoSpec, actor_actions, exploration_actions, policy_actions, target_actions
 from demaddpg.algos.options import AlgorithmOptions
@@ -53,8 +54,8 @@ LEARNERS = [("ddpg", False), pytest.param("maddpg", False, marks=pytest.mark.slo
 """Every learner; MADDPG and MATD3 in the slow suite (DDPG and DE-MADDPG cover both critic kinds fast)."""
 
 
-def spec_of(algo: str, td3: bool) -> AlgoSpec:
-    options = AlgorithmOptions(algo=algo, td3=td3, hidden=(16,))
+def spec_of(algo: str, td3: bool, discrete_target: str = "sample") -> AlgoSpec:
+    options = AlgorithmOptions(algo=algo, td3=td3, hidden=(16,), discrete_target=discrete_target)
     return AlgoSpec(algorithm=options, num_agents=2, obs_dim=O, action_dim=A, goal_dim=1, critic_steps=2,
                     actor_steps=1, batch_size=8, action_sizes=SIZES, discrete=DISCRETE)
 
@@ -176,3 +177,69 @@ def test_exploring_at_random_draws_uniformly_among_the_open_choices():
     freq = np.asarray(draws.mean(0))
     np.testing.assert_array_less(np.abs(freq - [[0.5, 0, 0.5, 0], [0, 1 / 3, 1 / 3, 1 / 3]]),
                                  4 * np.sqrt(0.25 / 40_000) + 1e-9)
+
+
+TARGET_CASES = [("ddpg", False, True), ("de_maddpg", True, False), ("matd3", True, True)]
+"""(algo, td3, smoothed): the single critic's target, DE-MADDPG's unsmoothed local target, and MATD3's smoothed one."""
+
+
+@pytest.mark.parametrize("algo, td3, smoothed", TARGET_CASES)
+def test_a_discrete_agents_td_target_action_is_a_sample_of_its_target_policy(algo, td3, smoothed):
+    """openai/maddpg's `target_act`: over 20 000 keys the speaker's a' takes each choice as often as the target
+    policy's softmax says (within 4 SE); the continuous listener's is its target policy's action, smoothed only
+    where TD3 smooths. With `discrete_target="greedy"` the speaker's is its argmax wherever TD3 does not smooth."""
+    spec = spec_of(algo, td3)
+    learner = algorithm(algo).init(spec, jax.random.PRNGKey(0))
+    next_obs = padded_batch(jax.random.PRNGKey(1), b=1).next_obs  # [1, 2, O]
+    logits = np.asarray(jax.jit(lambda a, o: algos_common.actor_outputs(spec, a, o))(learner.target_actors, next_obs))
+    probs = np.exp(logits[0, 0, :3] - logits[0, 0, :3].max())
+    probs /= probs.sum()
+    n = 20_000
+    draw = jax.jit(jax.vmap(lambda s, k: target_actions(s, learner.target_actors, next_obs, k, smoothed), (None, 0)),
+                   static_argnums=0)
+    keys = jax.random.split(jax.random.PRNGKey(2), n)
+    sampled = np.asarray(draw(spec, keys))[:, 0]  # [n, 2, A]
+    freq = sampled[:, 0, :3].mean(0)
+    np.testing.assert_array_less(np.abs(freq - probs), 4 * np.sqrt(probs * (1 - probs) / n) + 1e-9)
+    listener = np.asarray(policy_actions(spec, learner.target_actors, next_obs))[0, 1]
+    if smoothed and td3:
+        assert np.std(sampled[:, 1, :2], axis=0).min() > 0.05  # TD3's noise on the continuous agent
+    else:
+        np.testing.assert_allclose(sampled[:, 1], np.broadcast_to(listener, sampled[:, 1].shape), atol=1e-6)
+
+    greedy_spec = spec_of(algo, td3, discrete_target="greedy")
+    greedy = np.asarray(draw(greedy_spec, keys[:2000]))[:, 0, 0, :3]
+    if smoothed and td3:  # TD3's smoothing reads as the same sample
+        assert len({int(c) for c in greedy.argmax(-1)}) > 1
+    else:
+        np.testing.assert_array_equal(greedy, np.broadcast_to(np.eye(3)[logits[0, 0, :3].argmax()], greedy.shape))
+
+
+def test_de_maddpgs_local_critics_learn_the_sampled_target():
+    """y_i = r_l,i + γ Q'_l,i(o'_i, a'_i) with a' drawn by `target_actions(..., smoothed=False)` from the loss's key:
+    the loss equals that hand-built MSE, and differs from the greedy target's for some key."""
+    from demaddpg.algos import de_maddpg
+    spec = spec_of("de_maddpg", True)
+    learner = de_maddpg.init(spec, jax.random.PRNGKey(0))
+    batch = padded_batch(jax.random.PRNGKey(1))
+
+    def by_hand(next_a):
+        next_q = de_maddpg.apply_local(spec, learner.target_local_critics,
+                                       algos_common.local_inputs(spec, batch.next_obs, next_a, batch.goal))
+        y = batch.reward_local.T + spec.algorithm.gamma * (1 - batch.terminated[None]) * next_q
+        q = de_maddpg.apply_local(spec, learner.local_critics,
+                                  algos_common.local_inputs(spec, batch.obs, batch.actions, batch.goal))
+        return float(jnp.sum(jnp.mean((q - y) ** 2, axis=-1)))
+
+    greedy = by_hand(policy_actions(spec, learner.target_actors, batch.next_obs))
+    differs = False
+    for seed in range(4):
+        key = jax.random.PRNGKey(10 + seed)
+        loss = float(de_maddpg.local_critic_loss(spec, learner.local_critics, learner, batch, key))
+        want = by_hand(target_actions(spec, learner.target_actors, batch.next_obs, key, smoothed=False))
+        np.testing.assert_allclose(loss, want, rtol=1e-5)
+        differs |= abs(loss - greedy) > 1e-6
+    assert differs
+    greedy_spec = spec_of("de_maddpg", True, discrete_target="greedy")
+    np.testing.assert_allclose(float(de_maddpg.local_critic_loss(greedy_spec, learner.local_critics, learner, batch,
+                                                                 jax.random.PRNGKey(10))), greedy, rtol=1e-5)

@@ -9,9 +9,11 @@ that no action and no gradient ever sees:
 Discrete agents follow openai/maddpg and BenchMARL: the actor's objective reads a Gumbel-softmax sample
 with the straight-through estimator (the forward pass a hard one-hot of argmax(logits + g), the backward
 pass the gradient of softmax((logits + g) / τ)); exploration samples the categorical of the logits; the
-deterministic policy is the greedy one-hot. TD3's target smoothing reads, for a discrete agent, as a
-sample of the target policy's categorical in place of its greedy action (σ and the noise clip have no
-discrete meaning and do not apply to those agents).
+deterministic policy is the greedy one-hot. A TD target's next action a'_i is a sample of the target
+policy's categorical, as openai/maddpg's `target_act` draws it (`--discrete-target sample`, the default):
+the critic then values the sampling policy the actor's objective differentiates. With `--discrete-target
+greedy` it is the greedy one-hot, except where TD3 smooths the target: smoothing reads, for a discrete
+agent, as that same sample (σ and the noise clip have no discrete meaning and do not apply to those agents).
 
 Shape legend: N agents, A (padded) action; `...` any leading axes.
 """

@@ -297,18 +297,21 @@ def exploration_actions(spec: AlgoSpec, actors: Params, obs: jax.Array, key: jax
     return by_kind(discrete, sampled, continuous * mask)
 
 
-def target_actions(spec: AlgoSpec, target_actors: Params, next_obs: jax.Array, key: jax.Array) -> jax.Array:
-    """π'(o') of all agents, smoothed when the critics are twins (TD3). next_obs: [B, N, O] -> [B, N, A].
-    A discrete agent's smoothed target is a sample of its target policy's categorical (`algos.actions`)."""
+def target_actions(spec: AlgoSpec, target_actors: Params, next_obs: jax.Array, key: jax.Array | None,
+                   smoothed: bool = True) -> jax.Array:
+    """π'(o') of all agents for a TD target, smoothed when the critics are twins (TD3) and `smoothed`.
+    A discrete agent's is a sample of its target policy's categorical (`discrete_target="sample"`, openai/maddpg's
+    `target_act`; with "greedy" only where TD3 smooths, `algos.actions`). next_obs: [B, N, O] -> [B, N, A]."""
     a = policy_actions(spec, target_actors, next_obs)
-    if not spec.twin:
+    twin = smoothed and spec.twin
+    if twin:
+        a = smooth_target_actions(key, a, spec.algorithm.target_noise, spec.algorithm.target_noise_clip)
+    sample = spec.any_discrete and spec.algorithm.discrete_target == "sample"
+    if not spec.masked_actions or not (twin or sample):
         return a
-    smoothed = smooth_target_actions(key, a, spec.algorithm.target_noise, spec.algorithm.target_noise_clip)
-    if not spec.masked_actions:
-        return smoothed
     mask, discrete = spec.action_mask(next_obs)
     sampled = sample_one_hot(jax.random.fold_in(key, 1), actor_outputs(spec, target_actors, next_obs), mask)
-    return by_kind(discrete, sampled, smoothed * mask)
+    return by_kind(discrete, sampled, a * mask)
 
 
 def _with_goal(spec: AlgoSpec, x: jax.Array, goal: jax.Array) -> jax.Array:

@@ -20,7 +20,7 @@ from flax import struct
 
 from demaddpg.algos.common import (
     ACTOR_SALT, AlgoSpec, apply_twin_heads, central_action_rows, central_inputs, first_twin, global_bootstrap, init_actors,
-    actor_actions, joint_with_own_policy, local_inputs, policy_actions, polyak, stacked_opt_init, stacked_step,
+    actor_actions, joint_with_own_policy, local_inputs, polyak, stacked_opt_init, stacked_step,
     target_actions, td_target,
 )
 from demaddpg.algos.networks import (
@@ -94,10 +94,12 @@ def global_critic_loss(spec: AlgoSpec, global_critic: Params, learner: Learner, 
     return loss, jnp.abs(delta.sum(-1)).mean(axis=0)
 
 
-def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, batch: Transition) -> jax.Array:
+def local_critic_loss(spec: AlgoSpec, local_critics: Params, learner: Learner, batch: Transition,
+                      key: jax.Array | None = None) -> jax.Array:
     """Σ_i MSE of the local critics: y_i = r_l,i + γ (1 − term) Q'_l,i(o'_i, π'_i(o'_i)), clipped to
-    `spec.local_target_range` when set."""
-    next_a = policy_actions(spec, learner.target_actors, batch.next_obs)
+    `spec.local_target_range` when set (π' unsmoothed: TD3's tricks are the global critic's; `key` draws the
+    discrete agents' sampled targets)."""
+    next_a = target_actions(spec, learner.target_actors, batch.next_obs, key, smoothed=False)
     next_q = apply_local(spec, learner.target_local_critics, local_inputs(spec, batch.next_obs, next_a, batch.goal))
     y = td_target(batch.reward_local.T, batch.terminated[None], next_q, spec.algorithm.gamma)  # [N, B]
     if spec.local_target_range is not None:  # the returns that rewards in {0, −1} allow (HER's clipping)
@@ -230,7 +232,9 @@ def global_critic_step(spec: AlgoSpec, learner: Learner, batch: Transition, weig
 
 def local_and_actor_step(spec: AlgoSpec, learner: Learner, batch: Transition, key: jax.Array | None = None):
     """One step of the local critics, then of the actors, on one uniform minibatch; Polyak targets of both."""
-    local_loss, grads = jax.value_and_grad(local_critic_loss, argnums=1)(spec, learner.local_critics, learner, batch)
+    local_key = None if key is None else jax.random.fold_in(key, 2)
+    local_loss, grads = jax.value_and_grad(local_critic_loss, argnums=1)(spec, learner.local_critics, learner, batch,
+                                                                         local_key)
     critics, opt = stacked_step(spec.critic_optimiser, grads, learner.local_critic_opt,
                                 learner.local_critics, 1)
     learner = learner.replace(local_critics=critics, local_critic_opt=opt,

@@ -38,6 +38,8 @@ class AlgorithmOptions:
     """TD3 target-policy smoothing: standard deviation of the noise on target actions."""
     target_noise_clip: float = 0.5
     """TD3 target-policy smoothing: the noise is clipped to [-clip, clip]."""
+    discrete_target: Literal["sample", "greedy"] = "sample"
+    """A discrete agent's next action a'_i in every TD target: sample (a one-hot sample of its target policy's categorical, openai/maddpg's `target_act`, for the critic that judges a Gumbel-sampling actor) or greedy (its target policy's argmax one-hot, smoothed to a sample only where TD3 smooths the target: the behaviour of every discrete run before this option)."""
     policy_delay: int = 2
     """Critic steps per actor step of matd3 and of baselines with --td3 (TD3's delayed policy update)."""
     actor_features: Literal["none", "los"] = "none"

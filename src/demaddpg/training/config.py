@@ -210,7 +210,7 @@ class TrainConfig:
         """`algo_label` with the variant options set off their defaults (DE-MADDPG's, and α where given):
         `de_maddpg+td3+per [global_n_step=5]`, as a report names the experiment."""
         default = TrainConfig().options()
-        names = ("alpha",) + (group_options("de_maddpg") if self.algorithm.algo == "de_maddpg" else ())
+        names = ("alpha", "discrete_target") + (group_options("de_maddpg") if self.algorithm.algo == "de_maddpg" else ())
         off = [f"{name}={self.option(name)}" for name in names if self.option(name) != default[name]]
         return self.algo_label + (f" [{', '.join(off)}]" if off else "")
 
@@ -307,7 +307,7 @@ OPTION_RULES: dict[str, Rule] = {
     "buffer_size": COUNT, "batch_size": COUNT, "gamma": UNIT, "tau": half_open(0, 1), "actor_lr": POSITIVE,
     "critic_lr": POSITIVE, "grad_clip": POSITIVE, "hidden": each(COUNT), "exploration": ANY,
     "exploration_noise": NON_NEGATIVE, "guided_fraction": UNIT, "action_repeat": COUNT, "action_space": ANY,
-    "ou_theta": UNIT, "target_noise": NON_NEGATIVE, "target_noise_clip": NON_NEGATIVE, "schedule": ANY,
+    "ou_theta": UNIT, "target_noise": NON_NEGATIVE, "target_noise_clip": NON_NEGATIVE, "discrete_target": ANY, "schedule": ANY,
     "train_every": COUNT, "global_updates": COUNT, "local_updates": COUNT, "baseline_updates": COUNT,
     "global_interval": COUNT, "local_interval": COUNT, "global_weight": NON_NEGATIVE, "critic_balance": ANY,
     "clip_local_targets": ANY, "global_critic": ANY, "global_heads": ANY, "actor_features": ANY, "global_n_step": COUNT, "local_constraint": ANY, "multiplier_lr": POSITIVE, "multiplier_init": NON_NEGATIVE,
