@@ -122,3 +122,18 @@ def test_a_constrained_run_is_a_point_of_the_de_maddpg_family_named_by_its_floor
     assert d["paired"] and d["verdict"] == "neither"
     assert d["metrics"]["global_return"]["mean"] == pytest.approx(0.235)
     assert d["metrics"]["local_return"]["mean"] == pytest.approx(-2.1)
+
+
+def test_a_baseline_seed_rounded_apart_by_another_program_counts_once(tmp_path):
+    """The same episodes' greedy return, written by two runs' jitted programs, can differ in float32's last bit
+    (−2.4731690883636475 against −2.4731693267822266 in `results/scenes/street__*__seed2x2`): one seed, not two."""
+    runs = _write(tmp_path / "runs", shared=False)
+    bit_apart = (GREEDY[0][0], math.nextafter(GREEDY[0][1], 0.0)), GREEDY[1]
+    for name, greedy in (("a025", GREEDY), ("w1", bit_apart)):
+        config, g, l = runs[name]
+        write_baselines(tmp_path / "runs" / name, "shopping_mall", 1000,
+                        {"learned": (g, l), "noop": NOOP, "greedy": greedy})
+    result = write_report(ReportConfig(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), rliable=False))
+    (row,) = result["pareto"]
+    assert row["baselines"]["greedy"]["global_return"] == (pytest.approx(-0.95), 2)
+    assert row["baselines"]["noop"]["local_return"] == (pytest.approx(-3.9), 2)

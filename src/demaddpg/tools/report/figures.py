@@ -116,7 +116,7 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
     levels: dict[str, dict[str, tuple[float, int]]] = {}
     for policy in BASELINES:
         for metric in METRICS:
-            seen = {}
+            seen: dict[tuple[int, int], list[tuple]] = {}  # seed key -> the distinct per-scenario values seen
             for g in groups:
                 for run in g.runs:
                     files = [run.baselines.get(scenario, {}) for scenario in g.evaluated_scenarios]
@@ -124,10 +124,15 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
                         continue
                     per_scenario = [f[policy][metric]["per_seed"] for f in files]
                     for i, values in enumerate(zip(*per_scenario)):
-                        if None not in values:
-                            seen[(run.config.run.seed, i, values)] = float(np.mean(values))
-            if seen:
-                levels.setdefault(policy, {})[metric] = (float(np.mean(list(seen.values()))), len(seen))
+                        if None in values:
+                            continue
+                        known = seen.setdefault((run.config.run.seed, i), [])
+                        # another jitted program rounds the same episodes' return differently in float32
+                        if not any(len(v) == len(values) and np.allclose(v, values, rtol=1e-6, atol=0.0) for v in known):
+                            known.append(values)
+            means = [float(np.mean(v)) for known in seen.values() for v in known]
+            if means:
+                levels.setdefault(policy, {})[metric] = (float(np.mean(means)), len(means))
     return levels
 
 
