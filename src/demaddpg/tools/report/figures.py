@@ -12,7 +12,7 @@ import numpy as np
 
 from demaddpg.stats import bootstrap_band
 from demaddpg.tools.report.config import METRICS, ReportConfig
-from demaddpg.tools.report.paired import BASELINES
+from demaddpg.tools.report.paired import BASELINES, SAME_RETURN_RTOL
 from demaddpg.tools.report.runs import Group
 from demaddpg.training import rundir
 
@@ -127,8 +127,8 @@ def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int
                         if None in values:
                             continue
                         known = seen.setdefault((run.config.run.seed, i), [])
-                        # another jitted program rounds the same episodes' return differently in float32
-                        if not any(len(v) == len(values) and np.allclose(v, values, rtol=1e-6, atol=0.0) for v in known):
+                        if not any(len(v) == len(values) and np.allclose(v, values, rtol=SAME_RETURN_RTOL, atol=0.0)
+                                   for v in known):
                             known.append(values)
             means = [float(np.mean(v)) for known in seen.values() for v in known]
             if means:

@@ -147,10 +147,15 @@ def seed_values(group: Group, scenario: str) -> dict[tuple[int, int], dict[str, 
     return values
 
 
+SAME_RETURN_RTOL = 1e-6
+"""Two float32 returns of the same episodes agree to this relative tolerance (another jitted program may round the
+last bit apart)."""
+
+
 def same_episodes(x: dict[str, float], y: dict[str, float]) -> bool:
     """Whether two seeds' baselines scored alike: a scripted policy's return depends on the episodes alone."""
     shared = [b for b in BASELINES if b in x and b in y]
-    return all(math.isclose(x[b], y[b], rel_tol=1e-6) for b in shared)
+    return all(math.isclose(x[b], y[b], rel_tol=SAME_RETURN_RTOL) for b in shared)
 
 
 def shared_seeds(x: Group, y: Group, scenario: str | None = None) -> tuple[list[tuple[int, int]], dict, dict]:
@@ -226,5 +231,5 @@ def stat_text(stats: dict) -> str:
     return value_text(stats["mean"], stats["ci95"], decimals(stats["ci95"]))
 
 
-__all__ = ["AGENT_PREFIX", "BASELINES", "against_baselines", "agent_metrics", "baseline_entry", "baseline_rows", "baselines_markdown", "pair",
+__all__ = ["AGENT_PREFIX", "BASELINES", "SAME_RETURN_RTOL", "against_baselines", "agent_metrics", "baseline_entry", "baseline_rows", "baselines_markdown", "pair",
            "paired_markdown", "paired_rows", "present_baselines", "same_episodes", "seed_values", "shared_seeds", "stat_text"]
