@@ -79,7 +79,7 @@ def test_protect_preset_beats_noop_on_easy_scene_by_several_standard_errors():
     gain = np.asarray(learned.global_return, np.float64).mean(axis=1) - noop_global  # [S], same episodes
     standard_error = gain.std(ddof=1) / np.sqrt(gain.size)
     # Measured (this config, key 0): gains 0.678, 0.689, 0.682 of noop's −0.783 (greedy −0.032); the
-    # paper's one-step, unclipped TD3+PER on the same budget and keys: see docs/findings.md §10.
+    # paper's one-step, unclipped TD3+PER on the same budget and keys: see docs/findings.md §8.
     assert np.all(gain > 0.5 * abs(noop_global)), (gain, noop_global)
     assert gain.mean() > 3.0 * standard_error, (gain, standard_error)
     # ... while the guards keep the band: a guard out of it loses 1 per step, here at most half a step per episode.
