@@ -21,15 +21,15 @@ CHANGED = dict(seed=3, seeds=2, scenario="street", num_guards=3, algo="maddpg", 
 
 def test_every_option_has_one_flat_name_and_lives_in_one_group():
     # the 58 keys of a config.json written before the groups, global_heads, the own env's env_kwargs and
-    # env_reward, the local constraint's three, checkpoint_every, an own env's team, and discrete_target
-    assert len(OPTIONS) == 67 and OPTIONS["team"] == ("task", "team")
+    # env_reward, the local constraint's four, checkpoint_every, an own env's team, and discrete_target
+    assert len(OPTIONS) == 68 and OPTIONS["team"] == ("task", "team")
     assert OPTIONS["discrete_target"] == ("algorithm", "discrete_target")
     assert set(GROUPS) == {"run", "task", "algorithm", "de_maddpg", "replay", "schedule", "exploration", "evaluation"}
     assert OPTIONS["schedule"] == ("schedule", "kind") and OPTIONS["exploration"] == ("exploration", "kind")
     assert OPTIONS["actor_lr"] == ("algorithm", "actor_lr") and OPTIONS["global_n_step"] == ("de_maddpg", "global_n_step")
     assert set(group_options("de_maddpg")) == {"global_weight", "critic_balance", "clip_local_targets", "global_critic",
-                                               "global_heads", "global_n_step", "local_constraint", "multiplier_lr",
-                                               "multiplier_init"}
+                                               "global_heads", "global_n_step", "local_constraint", "constraint_measure",
+                                               "multiplier_lr", "multiplier_init"}
 
 
 def test_flat_names_build_and_replace_the_grouped_config():

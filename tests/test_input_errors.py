@@ -37,7 +37,8 @@ TINY = train_config(
 
 NO_RANGE_TRAIN = {"td3", "per", "uvfa", "exploration", "action_space", "schedule", "critic_balance",
                   "clip_local_targets", "global_critic", "global_heads", "actor_features", "occlusion", "progress", "env",
-                  "env_overrides", "env_kwargs", "env_reward", "team", "local_constraint", "discrete_target"}
+                  "env_overrides", "env_kwargs", "env_reward", "team", "local_constraint", "constraint_measure",
+                  "discrete_target"}
 """Fields whose type is all there is to check (flags, choices, the own-env path checked where imported)."""
 OUT_OF_RANGE_TRAIN = {
     "algo": "td4", "scenario": "mall", "scenarios": "street,moon", "preset": "fast", "episode_steps": 0,

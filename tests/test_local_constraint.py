@@ -69,15 +69,58 @@ def test_the_actor_loss_weighs_the_two_critics_by_the_multiplier():
     assert float(update_multiplier(spec, learner, jnp.int32(0), jnp.float32(0.0)).multiplier) == 3.0
 
 
+def test_the_deterministic_measure_acts_env_0_without_noise_and_counts_only_its_episodes():
+    from demaddpg.algos.common import AlgoSpec, policy_actions
+    from demaddpg.algos.options import AlgorithmOptions, DEMADDPGOptions
+    from demaddpg.training.collectors import constraint_episodes, measuring_lane_actions
+
+    spec = AlgoSpec(algorithm=AlgorithmOptions(algo="de_maddpg", td3=True, hidden=(16,)), num_agents=2, obs_dim=4,
+                    action_dim=2, goal_dim=1, critic_steps=2, actor_steps=1, batch_size=8,
+                    de_maddpg=DEMADDPGOptions(local_constraint=-1.0, constraint_measure="deterministic"))
+    actors = de_maddpg.init(spec, jax.random.PRNGKey(0)).actors
+    k_obs, k_explored = jax.random.split(jax.random.PRNGKey(1))
+    obs = jax.random.normal(k_obs, (3, 2, 4))  # [E, N, O]
+    explored = jax.random.uniform(k_explored, (3, 2, 2), minval=-1.0, maxval=1.0)  # the noisy actions, [E, N, A]
+    acted = measuring_lane_actions(spec, actors, obs, explored, jnp.bool_(False))
+    np.testing.assert_array_equal(acted[0], policy_actions(spec, actors, obs[0]))  # env 0: the evaluated policy
+    np.testing.assert_array_equal(acted[1:], explored[1:])
+    assert not np.allclose(acted[0], explored[0])
+    # before learning starts every env, env 0 too, acts at random
+    np.testing.assert_array_equal(measuring_lane_actions(spec, actors, obs, explored, jnp.bool_(True)), explored)
+
+    # a segment of 4 steps in 3 envs: env 0's episode ends at step 1 (−2), env 1's at steps 1 and 3 (−5, −1),
+    # env 2's at step 2 (−7); the returns sit where their episodes ended, 0 elsewhere
+    ended = jnp.array([[0, 0, 0], [1, 1, 0], [0, 0, 1], [0, 1, 0]], bool)
+    local = jnp.array([[0, 0, 0], [-2.0, -5.0, 0], [0, 0, -7.0], [0, -1.0, 0]])
+    count, total = constraint_episodes(ended, local, "exploring")
+    assert (int(count), float(total)) == (4, -15.0)
+    count, total = constraint_episodes(ended, local, "deterministic")
+    assert (int(count), float(total)) == (1, -2.0)
+
+
+def test_the_measure_is_refused_without_a_constraint_or_a_second_env():
+    from test_input_errors import TINY
+    from demaddpg.training import resolve
+
+    with pytest.raises(ValueError, match="--local-constraint"):
+        resolve(TINY.replace(constraint_measure="deterministic"))
+    with pytest.raises(ValueError, match="--num-envs >= 2"):
+        resolve(TINY.replace(local_constraint=-1.0, constraint_measure="deterministic", num_envs=1))
+    assert resolve(TINY.replace(local_constraint=-1.0, constraint_measure="deterministic")).de_maddpg.constraint_measure \
+        == "deterministic"
+
+
 @pytest.mark.slow
-def test_a_constrained_run_trains_and_logs_its_multiplier(tmp_path):
+@pytest.mark.parametrize("measure", ["exploring", "deterministic"])
+def test_a_constrained_run_trains_and_logs_its_multiplier(tmp_path, measure):
     import csv
     import os
 
     from test_input_errors import TINY
     from demaddpg.training import train_run
 
-    run = train_run(TINY.replace(run_root=str(tmp_path), local_constraint=-1.0, multiplier_lr=0.05))
+    run = train_run(TINY.replace(run_root=str(tmp_path), local_constraint=-1.0, multiplier_lr=0.05,
+                                 constraint_measure=measure))
     with open(os.path.join(run, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
     multipliers = [float(r["multiplier"]) for r in rows]

@@ -123,8 +123,9 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
                   for v in ("maddpg", "maddpg+alpha0.25", "maddpg+alpha0.5", "maddpg+alpha0.9", "protect+weight9")},
         "multi-protect": {f"{'+'.join(SCENARIOS)}/{v}/vmap2" for v in ("protect+uvfa", "de_maddpg+uvfa+td3+per",
                                                                        "maddpg+uvfa")},
-        "constrained": {f"{s}/protect+local_floor/vmap4" for s in ("shopping_mall", "random_landmarks", "street",
-                                                                   "random_landmarks_reference")},
+        "constrained": {f"{s}/{v}/vmap4" for s in ("shopping_mall", "random_landmarks", "street",
+                                                   "random_landmarks_reference")
+                        for v in ("protect+local_floor", "protect+local_floor+deterministic")},
     }
     floors = {"shopping_mall": -3.9, "random_landmarks": -6.0, "street": -14.0, "random_landmarks_reference": -24.0}
     for name, ids in expected.items():
@@ -139,9 +140,11 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
                 assert (config.de_maddpg.global_n_step, config.de_maddpg.clip_local_targets) == (5, True)
             if "+alpha" in unit.variant:
                 assert config.task.alpha == float(unit.variant.split("alpha")[1])
-            if unit.variant == "protect+local_floor":  # noop's local return on each scene, eq. 2's weights at the start
+            if unit.variant.startswith("protect+local_floor"):  # noop's local return, eq. 2's weights at the start
                 assert config.de_maddpg.local_constraint == floors[unit.scenario]
                 assert (config.de_maddpg.global_weight, config.de_maddpg.multiplier_init) == (1.0, 1.0)
+                measure = "deterministic" if unit.variant.endswith("deterministic") else "exploring"
+                assert config.de_maddpg.constraint_measure == measure
             if unit.variant == "protect+weight9":  # DE-MADDPG's 9 : 1, as α 0.9 weighs r_g and r_l; no α of its own
                 assert config.de_maddpg.global_weight == 9.0 and config.task.alpha is None
         if name in ("alpha", "constrained"):

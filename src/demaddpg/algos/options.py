@@ -74,6 +74,8 @@ class DEMADDPGOptions:
     """de_maddpg: n of the global critic's n-step TD target, summing r_g over up to n steps within the episode and the segment (the paper: 1; built-in scenarios only)."""
     local_constraint: float | None = None
     """de_maddpg: a floor for the local return per episode (Σ_i Σ_t r_l,i, as evaluated): the actors maximise the global critic subject to the local return staying at or above it, climbing (Q_g,1 + λ Q_l,i) / (1 + λ) with the Lagrange multiplier λ >= 0 adapted online from the training episodes' local return, λ <- max(0, λ + multiplier_lr (floor − measured)) after every segment (RCPO, Tessler et al. 2019; the 1 + λ normalisation of PPO-Lagrangian, Ray et al. 2019); replaces --global-weight. None: eq. 2's fixed weights. JAX collector only (built-in scenes, own JAX envs)."""
+    constraint_measure: Literal["exploring", "deterministic"] = "exploring"
+    """de_maddpg with --local-constraint: which training episodes measure the local return the multiplier follows: exploring (every env's, exploration noise included: RCPO's estimate, of the behaviour policy) or deterministic (env 0 of each seed's E acts with the deterministic policy, no noise, and only its episodes move λ, so the floor is held by the policy that is evaluated and shipped; its transitions still go to the replay; needs --num-envs >= 2)."""
     multiplier_lr: float = 0.01
     """de_maddpg with --local-constraint: step size of the multiplier's dual ascent, per unit of local return below the floor, per segment."""
     multiplier_init: float = 1.0

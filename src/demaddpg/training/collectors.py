@@ -66,6 +66,23 @@ def explore(spec: AlgoSpec, config: TrainConfig, actors, obs: jax.Array, key: ja
     return actions, key, noise
 
 
+def measuring_lane_actions(spec: AlgoSpec, actors, obs: jax.Array, explored: jax.Array, acting_randomly) -> jax.Array:
+    """`explored: [E, N, A]` with env 0's replaced by the deterministic policy's on its `obs: [E, N, O]` (once
+    learning has started): `--constraint-measure deterministic`'s lane, whose episodes measure the local return of
+    the policy that is evaluated."""
+    deterministic = policy_actions(spec, actors, obs[:1])[0]
+    return explored.at[0].set(jnp.where(acting_randomly, explored[0], deterministic))
+
+
+def constraint_episodes(ended: jax.Array, local_returns: jax.Array, measure: str) -> tuple[jax.Array, jax.Array]:
+    """The finished episodes a segment's multiplier step counts -> (how many, their local returns' sum).
+    ended: [T, E] bool; local_returns: [T, E], each finished episode's local return where it ended (0 elsewhere);
+    measure: exploring (every env) or deterministic (env 0 only)."""
+    if measure == "deterministic":
+        ended, local_returns = ended[:, :1], local_returns[:, :1]
+    return ended.sum(), local_returns.sum()
+
+
 def guided_actions(env, env_state, explored: jax.Array, noise: jax.Array, guided: jax.Array, acting_randomly):
     """Actions of E envs where the `guided: [E]` ones follow the scripted greedy blocker plus the same
     exploration noise `noise: [E, N, A]` (clipped to [-1, 1]); the others, and every env while acting
@@ -211,6 +228,8 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
             actions, key, noise = explore(spec, config, actors, carry.obs, key, acting_randomly, carry.noise)
             if config.exploration.guided_fraction > 0.0:
                 actions = guided_actions(env, carry.env_state, actions, noise, guided, acting_randomly)
+            if config.de_maddpg.constraint_measure == "deterministic":
+                actions = measuring_lane_actions(spec, actors, carry.obs, actions, acting_randomly)
             key, k_env = jax.random.split(key)
             goal = jax.vmap(env.goal)(carry.env_state)
             obs, env_state, reward, done, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, e),
@@ -235,7 +254,8 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
                 transitions.reward_global, transitions.terminated, ended, transitions.next_obs, config.algorithm.gamma,
                 config.de_maddpg.global_n_step, transitions.reward_blocked))
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)  # time-major [T*E]
-        return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum())
+        measured = constraint_episodes(ended, ret_l, config.de_maddpg.constraint_measure)
+        return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum()), measured
 
     rollout_seeds = jax.vmap(rollout_seed, in_axes=(0, 0, 0, None))
     evaluate_seeds = jax.jit(lambda actors, keys, episodes: evaluate_jax(spec, env, actors, keys, episodes),
@@ -244,13 +264,14 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
     def chunk(state: TrainState, chunk_index, num_segments):
         def segment(_, carry):
             state, acc = carry
-            collector, key, transitions, (episodes, g, l) = rollout_seeds(
+            collector, key, transitions, (episodes, g, l), (measured, measured_local) = rollout_seeds(
                 state.learner.actors, state.collector, state.key, plan.acting_randomly(state.segment))
             if config.de_maddpg.local_constraint is not None:  # the multiplier follows the local return measured
                 from demaddpg.algos.de_maddpg import update_multiplier
 
-                counted = jnp.where(plan.acting_randomly(state.segment), 0, episodes)  # not the random warm-up's
-                learner = jax.vmap(lambda lr, n, s: update_multiplier(spec, lr, n, s))(state.learner, counted, l)
+                counted = jnp.where(plan.acting_randomly(state.segment), 0, measured)  # not the random warm-up's
+                learner = jax.vmap(lambda lr, n, s: update_multiplier(spec, lr, n, s))(state.learner, counted,
+                                                                                      measured_local)
                 state = state.replace(learner=learner)
             state, losses, trained = store_and_train(state.replace(collector=collector, key=key), transitions)
             return state, acc.add(episodes, g, l, losses, trained)

@@ -310,7 +310,7 @@ OPTION_RULES: dict[str, Rule] = {
     "ou_theta": UNIT, "target_noise": NON_NEGATIVE, "target_noise_clip": NON_NEGATIVE, "discrete_target": ANY, "schedule": ANY,
     "train_every": COUNT, "global_updates": COUNT, "local_updates": COUNT, "baseline_updates": COUNT,
     "global_interval": COUNT, "local_interval": COUNT, "global_weight": NON_NEGATIVE, "critic_balance": ANY,
-    "clip_local_targets": ANY, "global_critic": ANY, "global_heads": ANY, "actor_features": ANY, "global_n_step": COUNT, "local_constraint": ANY, "multiplier_lr": POSITIVE, "multiplier_init": NON_NEGATIVE,
+    "clip_local_targets": ANY, "global_critic": ANY, "global_heads": ANY, "actor_features": ANY, "global_n_step": COUNT, "local_constraint": ANY, "constraint_measure": ANY, "multiplier_lr": POSITIVE, "multiplier_init": NON_NEGATIVE,
     "policy_delay": COUNT, "per_alpha": NON_NEGATIVE, "per_beta_start": UNIT, "per_beta_episodes": COUNT,
     "per_eps": POSITIVE, "learning_starts": COUNT, "eval_every": COUNT, "eval_episodes": EVAL_EPISODES,
     "final_eval_episodes": EVAL_EPISODES, "num_guards": at_least(1), "num_bystanders": COUNT, "occlusion": ANY,
@@ -411,6 +411,12 @@ def resolve(config: TrainConfig) -> TrainConfig:
                              f"critics); {algo} has a single critic per agent")
     if config.de_maddpg.local_constraint is not None and config.de_maddpg.global_weight != 1.0:
         raise ValueError("--local-constraint adapts the critics' weight itself; it replaces --global-weight: give one")
+    if config.de_maddpg.local_constraint is None and config.de_maddpg.constraint_measure != "exploring":
+        raise ValueError("--constraint-measure says which episodes measure --local-constraint's local return: give "
+                         "--local-constraint FLOOR with it")
+    if config.de_maddpg.constraint_measure == "deterministic" and config.schedule.num_envs < 2:
+        raise ValueError("--constraint-measure deterministic acts env 0 without exploration noise and the others "
+                         "with it: it needs --num-envs >= 2")
     task = config.task
     changed = [name for name in changed_options(config, BUILT_IN_ONLY) if name not in JAX_ENV_OPTIONS]
     if task.env and config.de_maddpg.global_n_step > 1 and task.env.split(":")[0] != "jaxmarl":

@@ -202,6 +202,10 @@ committed cells' `eval__*__baselines.json`: −3.89 to −4.05 on Shopping Mall,
 PROTECT_CONSTRAINED = Variant("protect+local_floor", PROTECT.overrides)
 """protect whose critics' weight is a Lagrange multiplier holding the local return at the scene's floor
 (`--local-constraint`, the floor set by the scene: LOCAL_FLOORS)."""
+PROTECT_CONSTRAINED_DETERMINISTIC = Variant("protect+local_floor+deterministic",
+                                            PROTECT.overrides + (("constraint_measure", "deterministic"),))
+"""protect+local_floor whose multiplier follows the local return of env 0's episodes, acted by the deterministic
+policy (`--constraint-measure deterministic`): the floor held by the policy that is evaluated, not by the exploring one."""
 CONSTRAINED_SCENES = tuple(
     Scene(name, (REFERENCE_SCENE.overrides if name == REFERENCE_SCENE.name else ()) + (("local_constraint", floor),))
     for name, floor in LOCAL_FLOORS.items())
@@ -283,7 +287,8 @@ PRESETS: dict[str, SweepPreset] = {
                     "global critic subject to the local return staying at or above noop's on each scene "
                     "(--local-constraint, the critics' weight a Lagrange multiplier adapted online) on Shopping Mall, "
                     "random layouts, Street and the reference scene, 4 seeds, the paper's budget, each cell beside the "
-                    "scripted baselines", (PROTECT_CONSTRAINED,), tuple(LOCAL_FLOORS), seeds=4, base=PAPER_BASE,
+                    "scripted baselines; protect+local_floor+deterministic measures the local return on env 0's noise-free "
+                    "episodes", (PROTECT_CONSTRAINED, PROTECT_CONSTRAINED_DETERMINISTIC), tuple(LOCAL_FLOORS), seeds=4, base=PAPER_BASE,
                     scenes=CONSTRAINED_SCENES, evaluate_baselines=True),
         SweepPreset("mpe", "the learners on the field's tasks: DDPG, MADDPG, MATD3 and DE-MADDPG (TD3+PER, also with "
                     "n-step global targets) on JaxMARL's MPE simple_spread (continuous, discrete), speaker_listener "
