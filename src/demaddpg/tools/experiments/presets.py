@@ -287,9 +287,9 @@ PRESETS: dict[str, SweepPreset] = {
                     "global critic subject to the local return staying at or above noop's on each scene "
                     "(--local-constraint, the critics' weight a Lagrange multiplier adapted online) on Shopping Mall, "
                     "random layouts, Street and the reference scene, 4 seeds, the paper's budget, each cell beside the "
-                    "scripted baselines; protect+local_floor+deterministic measures the local return on env 0's noise-free "
-                    "episodes", (PROTECT_CONSTRAINED, PROTECT_CONSTRAINED_DETERMINISTIC), tuple(LOCAL_FLOORS), seeds=4, base=PAPER_BASE,
-                    scenes=CONSTRAINED_SCENES, evaluate_baselines=True),
+                    "scripted baselines; protect+local_floor+deterministic measures the local return on env 0's "
+                    "noise-free episodes", (PROTECT_CONSTRAINED, PROTECT_CONSTRAINED_DETERMINISTIC), tuple(LOCAL_FLOORS),
+                    seeds=4, base=PAPER_BASE, scenes=CONSTRAINED_SCENES, evaluate_baselines=True),
         SweepPreset("mpe", "the learners on the field's tasks: DDPG, MADDPG, MATD3 and DE-MADDPG (TD3+PER, also with "
                     "n-step global targets) on JaxMARL's MPE simple_spread (continuous, discrete), speaker_listener "
                     "(discrete) and adversary (continuous), 5 seeds, openai/maddpg's protocol (60 000 episodes), each "
