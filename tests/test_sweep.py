@@ -125,11 +125,14 @@ def test_issue_19_presets_name_their_grids_and_evaluate_beside_the_baselines(tmp
                                                                        "maddpg+uvfa")},
         "constrained": {f"{s}/{v}/vmap4" for s in ("shopping_mall", "random_landmarks", "street",
                                                    "random_landmarks_reference")
-                        for v in ("protect+local_floor", "protect+local_floor+deterministic")},
+                        for v in ("protect+local_floor",)},
     }
     floors = {"shopping_mall": -3.9, "random_landmarks": -6.0, "street": -14.0, "random_landmarks_reference": -24.0}
-    for name, ids in expected.items():
-        units = plan_units(PRESETS[name], str(tmp_path / name), Layout(vmap_seeds=True))
+    # the noise-free measure (measured worse, results/pareto) runs only where --variants names it
+    by_name = {f"{s}/protect+local_floor+deterministic/vmap4" for s in floors}
+    for name, ids in (*expected.items(), ("constrained", by_name)):
+        named = ("protect+local_floor+deterministic",) if ids is by_name else ()
+        units = plan_units(PRESETS[name], str(tmp_path / name), Layout(vmap_seeds=True), variants=named)
         assert {u.id for u in units} == ids, name
         for unit in units:
             config = resolve(unit.config)
@@ -180,6 +183,9 @@ def test_list_and_bad_input(tmp_path, capsys):
     for name in PRESETS:
         assert f"{name}: " in listing
     assert "24 cells x 8 seeds" in listing and "de_maddpg+uvfa+td3+per" in listing
+    constrained = listing.split("constrained: ")[1].split("\n\n")[0]
+    assert "by name:   protect+local_floor+deterministic (--variants)" in constrained
+    assert "4 cells x 4 seeds" in constrained
     out = str(tmp_path / "s")
     for args, message in [
         (["--preset", "tables"], f"valid presets: {', '.join(PRESETS)}"),

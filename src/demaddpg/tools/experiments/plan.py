@@ -33,7 +33,7 @@ def check_request(preset: SweepPreset, episodes: int | None, seeds: int | None, 
     for name in scenarios:
         if name not in valid:
             raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(valid)}")
-    names = [v.name for v in preset.variants]
+    names = [v.name for v in preset.all_variants()]
     for name in variants:
         if name not in names:
             raise ValueError(f"preset {preset.name!r} has no variant {name!r}; its variants: {', '.join(names)}")
@@ -66,7 +66,7 @@ def plan_units(preset: SweepPreset, out: str, layout: Layout, seeds: int | None 
         preset = dataclasses.replace(preset, episodes=episodes)
     sweep_dir = os.path.abspath(out)
     units = []
-    chosen = sorted((v for v in preset.variants if v.name in variants), key=lambda v: variants.index(v.name)) \
+    chosen = sorted((v for v in preset.all_variants() if v.name in variants), key=lambda v: variants.index(v.name)) \
         if variants else preset.variants
     for scenario in preset.cell_scenarios(tuple(scenarios)):
         for variant in chosen:

@@ -56,7 +56,7 @@ class SweepPreset:
     description: str
     """One line for `demaddpg sweep --list`: what the grid reproduces."""
     variants: tuple[Variant, ...]
-    """The algorithm variants (table columns)."""
+    """The algorithm variants (table columns): the grid a bare `--preset` runs."""
     scenarios: tuple[str, ...]
     """Scenarios or the names of `scenes`: one cell each, or with `multi_scenario` the mix every cell trains on and
     is evaluated on."""
@@ -73,6 +73,13 @@ class SweepPreset:
     evaluate_baselines: bool = False
     """Evaluate every finished cell on its scenario with the scripted baselines on the same episodes
     (`evaluate --baselines`, final_eval_episodes episodes)."""
+    by_name: tuple[Variant, ...] = ()
+    """Further variants that run only where `--variants` names them (measured variants kept for reruns, but not
+    what the grid is for)."""
+
+    def all_variants(self) -> tuple[Variant, ...]:
+        """`variants`, then `by_name`: every variant `--variants` may name."""
+        return self.variants + self.by_name
 
     def cell_scenarios(self, scenarios: tuple[str, ...] = ()) -> list[str]:
         """The cells' scenario labels: each scenario, or the one `a+b+...` mix (`scenarios` overrides the preset's)."""
@@ -288,8 +295,9 @@ PRESETS: dict[str, SweepPreset] = {
                     "(--local-constraint, the critics' weight a Lagrange multiplier adapted online) on Shopping Mall, "
                     "random layouts, Street and the reference scene, 4 seeds, the paper's budget, each cell beside the "
                     "scripted baselines; protect+local_floor+deterministic measures the local return on env 0's "
-                    "noise-free episodes", (PROTECT_CONSTRAINED, PROTECT_CONSTRAINED_DETERMINISTIC), tuple(LOCAL_FLOORS),
-                    seeds=4, base=PAPER_BASE, scenes=CONSTRAINED_SCENES, evaluate_baselines=True),
+                    "noise-free episodes (measured worse on Shopping Mall: run only by name)", (PROTECT_CONSTRAINED,),
+                    tuple(LOCAL_FLOORS), seeds=4, base=PAPER_BASE, scenes=CONSTRAINED_SCENES, evaluate_baselines=True,
+                    by_name=(PROTECT_CONSTRAINED_DETERMINISTIC,)),
         SweepPreset("mpe", "the learners on the field's tasks: DDPG, MADDPG, MATD3 and DE-MADDPG (TD3+PER, also with "
                     "n-step global targets) on JaxMARL's MPE simple_spread (continuous, discrete), speaker_listener "
                     "(discrete) and adversary (continuous), 5 seeds, openai/maddpg's protocol (60 000 episodes), each "

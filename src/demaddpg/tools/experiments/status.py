@@ -151,6 +151,7 @@ def format_presets() -> str:
             mix += ", evaluated beside noop, random and greedy"
         lines += [f"{preset.name}: {preset.description}",
                   f"  variants:  {', '.join(v.name for v in preset.variants)}",
+                  *([f"  by name:   {', '.join(v.name for v in preset.by_name)} (--variants)"] if preset.by_name else []),
                   f"  scenarios: {', '.join(preset.scenarios)} ({mix})",
                   f"  {cells} cells x {preset.seeds} seeds, episodes: {episodes}", ""]
     return "\n".join(lines).rstrip()
