@@ -122,6 +122,13 @@ def test_a_constrained_run_is_a_point_of_the_de_maddpg_family_named_by_its_floor
     assert d["paired"] and d["verdict"] == "neither"
     assert d["metrics"]["global_return"]["mean"] == pytest.approx(0.235)
     assert d["metrics"]["local_return"]["mean"] == pytest.approx(-2.1)
+    # the noise-free measure's cell is told apart by its setting
+    noise_free = make_run(root, "noise_free", PROTECT.replace(local_constraint=-3.9, constraint_measure="deterministic"),
+                          g, l)
+    write_baselines(noise_free, "shopping_mall", 1000, {"learned": (g, l), "noop": NOOP, "greedy": GREEDY})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out2"), rliable=False))["pareto"]
+    assert sorted(p["setting"] for p in row["points"] if p["setting"].startswith("local")) == [
+        "local ≥ -3.9", "local ≥ -3.9, noise-free measure"]
 
 
 def test_a_baseline_seed_rounded_apart_by_another_program_counts_once(tmp_path):

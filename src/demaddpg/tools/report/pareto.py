@@ -32,12 +32,14 @@ RETURNS = ("global_return", "local_return")
 
 
 def _setting(group: Group) -> str:
-    """What places the experiment within its family: `α 0.25`, `weight 9`, `local ≥ -0.5`."""
+    """What places the experiment within its family: `α 0.25`, `weight 9`, `local ≥ -0.5` (`…, noise-free measure`
+    where `--constraint-measure deterministic` moves the multiplier)."""
     if group.config.algorithm.algo == "maddpg":
         return f"α {run_alpha(group.config):g}"
     options = group.config.de_maddpg
     if options.local_constraint is not None:
-        return f"local ≥ {options.local_constraint:g}"
+        measure = ", noise-free measure" if options.constraint_measure == "deterministic" else ""
+        return f"local ≥ {options.local_constraint:g}{measure}"
     return f"weight {options.global_weight:g}"
 
 
