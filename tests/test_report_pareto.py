@@ -8,7 +8,7 @@ import pytest
 from scipy import stats
 
 from demaddpg.tools.report import ReportConfig, write_report
-from demaddpg.tools.report.pareto import front
+from demaddpg.tools.report.pareto import front, pareto_figure, pareto_view
 from tests.test_report import MADDPG, MALL, make_run, write_baselines
 
 PROTECT = MALL.replace(seeds=2, global_n_step=5, clip_local_targets=True)
@@ -30,6 +30,31 @@ def test_a_front_keeps_exactly_the_points_no_other_beats_on_both_means():
               point("e", -3.0, -0.5), point("f", -2.5, -1.0)]
     # c is beaten by a (and d, b); f by b (same local, lower global); a and d tie on both and both stay
     assert front(points) == ["a", "b", "d", "e"]
+
+
+def test_the_figure_frames_the_experiments_and_draws_a_far_baseline_at_its_edge():
+    """Limits by hand: local means −5.0, −1.0 and noop's −4.0, greedy's −3.0 span 4.0, padded by 0.6 a side; global
+    means −1.0, −2.0, noop −1.5, greedy −0.5 span 1.5, padded by 0.225. Random (local −64) lies outside."""
+    row = {"task": "shopping_mall", "points": [
+        {**point("a", -1.0, -5.0), "family": "maddpg", "setting": "α 0.9", "on_front": True},
+        {**point("b", -2.0, -1.0), "family": "de_maddpg", "setting": "weight 1", "on_front": True}],
+        "baselines": {"noop": {"global_return": (-1.5, 2), "local_return": (-4.0, 2)},
+                      "greedy": {"global_return": (-0.5, 2), "local_return": (-3.0, 2)},
+                      "random": {"global_return": (-1.2, 2), "local_return": (-64.0, 2)}}}
+    for p in row["points"]:
+        for m in p["metrics"].values():
+            m["ci95"] = 30.0  # intervals far wider than the view do not widen it
+    (x_lo, x_hi), (y_lo, y_hi) = pareto_view(row)
+    assert (x_lo, x_hi) == pytest.approx((-5.6, -0.4)) and (y_lo, y_hi) == pytest.approx((-2.225, -0.275))
+    fig = pareto_figure(row)
+    ax = fig.axes[0]
+    assert ax.get_xlim() == pytest.approx((-5.6, -0.4)) and ax.get_ylim() == pytest.approx((-2.225, -0.275))
+    assert "random (-64, -1.2)" in [t.get_text() for t in ax.texts]
+    edge = [line for line in ax.get_lines() if line.get_label().startswith("random")]
+    assert [(tuple(line.get_xdata()), tuple(line.get_ydata())) for line in edge] == [((-5.6,), (-1.2,))]
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 def _write(root, shared=True):

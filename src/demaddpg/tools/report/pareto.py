@@ -186,11 +186,23 @@ def pareto_figure(row: dict):
         ax.plot([p["metrics"]["local_return"]["mean"] for p in on_front],
                 [p["metrics"]["global_return"]["mean"] for p in on_front], color=style["color"], lw=1.2,
                 marker=style["marker"], ms=0, label=f"{label}: front (filled), other points (open)")
+    (x_lo, x_hi), (y_lo, y_hi) = pareto_view(row)
     for policy, by_metric in row["baselines"].items():
         if all(m in by_metric for m in RETURNS):
             style = BASELINE_STYLE.get(policy, {"color": "0.5", "marker": "d"})
-            ax.plot(by_metric["local_return"][0], by_metric["global_return"][0], ls="none", ms=9, mew=2,
-                    label=f"{policy} (n={by_metric[RETURNS[0]][1]})", **style)
+            x, y = by_metric["local_return"][0], by_metric["global_return"][0]
+            label = f"{policy} (n={by_metric[RETURNS[0]][1]})"
+            if x_lo <= x <= x_hi and y_lo <= y <= y_hi:
+                ax.plot(x, y, ls="none", ms=9, mew=2, label=label, **style)
+            else:  # far off (random's local return): drawn at the view's edge, its value written beside it
+                edge = (min(max(x, x_lo), x_hi), min(max(y, y_lo), y_hi))
+                ax.plot(*edge, ls="none", ms=9, mew=2, label=f"{label}, outside the view", clip_on=False, **style)
+                left, low = edge[0] < (x_lo + x_hi) / 2, edge[1] < (y_lo + y_hi) / 2  # write it toward the middle
+                ax.annotate(f"{policy} ({x:.3g}, {y:.3g})", edge, textcoords="offset points",
+                            xytext=(6 if left else -6, 6 if low else -10), ha="left" if left else "right",
+                            fontsize=7, color=style["color"])
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi)
     ax.set_xlabel("local return (final evaluation): the guards' own reward, summed over guards")
     ax.set_ylabel("global return (final evaluation): the team reward")
     ax.grid(alpha=0.3)
@@ -201,9 +213,29 @@ def pareto_figure(row: dict):
     return fig
 
 
+def pareto_view(row: dict, pad: float = 0.15) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The figure's (local, global) limits: every experiment's mean and noop's and greedy's, padded by `pad` of
+    their span. Intervals run past the edge, and a baseline far outside (random's local return) is drawn at it,
+    so that the points a front is made of stay apart."""
+    xs = [p["metrics"]["local_return"]["mean"] for p in row["points"]]
+    ys = [p["metrics"]["global_return"]["mean"] for p in row["points"]]
+    for policy in ("noop", "greedy"):
+        by_metric = row["baselines"].get(policy, {})
+        if all(m in by_metric for m in RETURNS):
+            xs.append(by_metric["local_return"][0])
+            ys.append(by_metric["global_return"][0])
+
+    def padded(values):
+        lo, hi = min(values), max(values)
+        margin = pad * (hi - lo) or max(abs(hi), 1.0) * pad
+        return lo - margin, hi + margin
+
+    return padded(xs), padded(ys)
+
+
 def plot_pareto(rows: list[dict], out_dir: str) -> list[tuple[str, list[str]]]:
     """pareto__<task>.png/.svg of every row: [(task, [png, svg])]."""
     return save_task_figures(rows, out_dir, "pareto", pareto_figure)
 
 
-__all__ = ["FAMILIES", "front", "pareto_figure", "pareto_markdown", "pareto_rows", "plot_pareto"]
+__all__ = ["FAMILIES", "front", "pareto_figure", "pareto_markdown", "pareto_rows", "pareto_view", "plot_pareto"]
