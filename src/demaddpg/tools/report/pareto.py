@@ -187,20 +187,17 @@ def pareto_figure(row: dict):
                 [p["metrics"]["global_return"]["mean"] for p in on_front], color=style["color"], lw=1.2,
                 marker=style["marker"], ms=0, label=f"{label}: front (filled), other points (open)")
     (x_lo, x_hi), (y_lo, y_hi) = pareto_view(row)
-    for policy, by_metric in row["baselines"].items():
-        if all(m in by_metric for m in RETURNS):
-            style = BASELINE_STYLE.get(policy, {"color": "0.5", "marker": "d"})
-            x, y = by_metric["local_return"][0], by_metric["global_return"][0]
-            label = f"{policy} (n={by_metric[RETURNS[0]][1]})"
-            if x_lo <= x <= x_hi and y_lo <= y <= y_hi:
-                ax.plot(x, y, ls="none", ms=9, mew=2, label=label, **style)
-            else:  # far off (random's local return): drawn at the view's edge, its value written beside it
-                edge = (min(max(x, x_lo), x_hi), min(max(y, y_lo), y_hi))
-                ax.plot(*edge, ls="none", ms=9, mew=2, label=f"{label}, outside the view", clip_on=False, **style)
-                left, low = edge[0] < (x_lo + x_hi) / 2, edge[1] < (y_lo + y_hi) / 2  # write it toward the middle
-                ax.annotate(f"{policy} ({x:.3g}, {y:.3g})", edge, textcoords="offset points",
-                            xytext=(6 if left else -6, 6 if low else -10), ha="left" if left else "right",
-                            fontsize=7, color=style["color"])
+    for policy, (x, y), n in _baseline_points(row):
+        style = BASELINE_STYLE.get(policy, {"color": "0.5", "marker": "d"})
+        edge = (min(max(x, x_lo), x_hi), min(max(y, y_lo), y_hi))
+        if edge == (x, y):
+            ax.plot(x, y, ls="none", ms=9, mew=2, label=f"{policy} (n={n})", **style)
+        else:  # far off (random's local return): drawn at the view's edge, its value written beside it
+            ax.plot(*edge, ls="none", ms=9, mew=2, label=f"{policy} (n={n}), outside the view", clip_on=False, **style)
+            left, low = edge[0] < (x_lo + x_hi) / 2, edge[1] < (y_lo + y_hi) / 2  # write it toward the middle
+            ax.annotate(f"{policy} ({x:.3g}, {y:.3g})", edge, textcoords="offset points",
+                        xytext=(6 if left else -6, 6 if low else -10), ha="left" if left else "right",
+                        fontsize=7, color=style["color"])
     ax.set_xlim(x_lo, x_hi)
     ax.set_ylim(y_lo, y_hi)
     ax.set_xlabel("local return (final evaluation): the guards' own reward, summed over guards")
@@ -213,17 +210,22 @@ def pareto_figure(row: dict):
     return fig
 
 
+def _baseline_points(row: dict) -> list[tuple[str, tuple[float, float], int]]:
+    """[(policy, (local, global) mean, seeds)] of every scripted baseline with both returns."""
+    return [(policy, (by_metric["local_return"][0], by_metric["global_return"][0]), by_metric[RETURNS[0]][1])
+            for policy, by_metric in row["baselines"].items() if all(m in by_metric for m in RETURNS)]
+
+
 def pareto_view(row: dict, pad: float = 0.15) -> tuple[tuple[float, float], tuple[float, float]]:
     """The figure's (local, global) limits: every experiment's mean and noop's and greedy's, padded by `pad` of
     their span. Intervals run past the edge, and a baseline far outside (random's local return) is drawn at it,
     so that the points a front is made of stay apart."""
     xs = [p["metrics"]["local_return"]["mean"] for p in row["points"]]
     ys = [p["metrics"]["global_return"]["mean"] for p in row["points"]]
-    for policy in ("noop", "greedy"):
-        by_metric = row["baselines"].get(policy, {})
-        if all(m in by_metric for m in RETURNS):
-            xs.append(by_metric["local_return"][0])
-            ys.append(by_metric["global_return"][0])
+    for policy, (x, y), _ in _baseline_points(row):
+        if policy in ("noop", "greedy"):
+            xs.append(x)
+            ys.append(y)
 
     def padded(values):
         lo, hi = min(values), max(values)
