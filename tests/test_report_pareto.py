@@ -169,3 +169,26 @@ def test_a_baseline_seed_rounded_apart_by_another_program_counts_once(tmp_path):
     (row,) = result["pareto"]
     assert row["baselines"]["greedy"]["global_return"] == (pytest.approx(-0.95), 2)
     assert row["baselines"]["noop"]["local_return"] == (pytest.approx(-3.9), 2)
+
+
+def test_each_point_carries_its_late_periodic_evaluations_by_hand(tmp_path):
+    """Evaluations at episodes 100–500: the last 40 % are those past 300, so 400 and 500. Seed means by hand: global
+    (−1.0 − 0.8) / 2 = −0.9 and (−1.2 − 1.0) / 2 = −1.1; local −2.5 and −3.5. The final draw (−0.5) is not among
+    them, nor are the early evaluations (−9)."""
+    root = tmp_path / "runs"
+    _write(root)
+    curve = {100: ([-9.0, -9.0], [-9.0, -9.0]), 200: ([-9.0, -9.0], [-9.0, -9.0]), 300: ([-9.0, -9.0], [-9.0, -9.0]),
+             400: ([-1.0, -1.2], [-2.0, -3.0]), 500: ([-0.8, -1.0], [-3.0, -4.0])}
+    make_run(root, "late", PROTECT.replace(global_weight=3.0), [-0.5, -0.5], [-1.0, -1.0], curve=curve)
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))["pareto"]
+    (late,) = [p["late"] for p in row["points"] if p["setting"] == "weight 3"]
+    assert late["evaluations"] == 2
+    assert late["global_return"]["mean"] == pytest.approx(-1.0)
+    assert late["global_return"]["ci95"] == pytest.approx(t_half([-0.9, -1.1]))
+    assert late["local_return"]["mean"] == pytest.approx(-3.0)
+    assert late["local_return"]["ci95"] == pytest.approx(t_half([-2.5, -3.5]))
+    # a run evaluated once (episode 100) has that one evaluation as its late one
+    (w1,) = [p["late"] for p in row["points"] if p["setting"] == "weight 1"]
+    assert w1["evaluations"] == 1 and w1["global_return"]["mean"] == pytest.approx(-0.995)
+    text = open(tmp_path / "out" / "report.md").read()
+    assert f"| -1.000 ± {t_half([-0.9, -1.1]):.3f} / -3.000 ± {t_half([-2.5, -3.5]):.3f} (2 per seed) |" in text

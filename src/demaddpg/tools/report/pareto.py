@@ -13,15 +13,21 @@ A point *dominates* another when it is above and to the right of it: higher on b
 √(h_x² + h_y²) of the two t half-widths (marked *unpaired*). A family's *front* is its points that no other of its
 points dominates by the means. One family's front *dominates* the other's when one of its points dominates every
 point of the other's front; it *reaches beyond* it when one of its points dominates at least one of them.
+
+Beside each point stand its *late evaluations*: per seed, the mean of the periodic evaluations (metrics.csv) over
+the last `LATE_FRACTION` of training, then mean ± 95% t half-width over seeds. One final evaluation can be a lucky
+draw; twenty evaluations of the late policies are the check on it.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from demaddpg.stats import summary_stats
 from demaddpg.tools.report.alpha import run_alpha
-from demaddpg.tools.report.figures import baseline_levels, legend_below, save_task_figures
+from demaddpg.tools.report.figures import baseline_levels, group_curves, legend_below, save_task_figures
 from demaddpg.tools.report.paired import pair
 from demaddpg.tools.report.runs import Group
 from demaddpg.tools.report.tables import md_table
@@ -29,6 +35,9 @@ from demaddpg.tools.report.tables import md_table
 FAMILIES = {"maddpg": "MADDPG (one critic, α)", "de_maddpg": "DE-MADDPG (two critics)"}
 """Algorithm -> the family its experiments form."""
 RETURNS = ("global_return", "local_return")
+LATE_FRACTION = 0.4
+"""The late evaluations are those after the first 1 − LATE_FRACTION of a run's last evaluated episode: the last 8 000
+of the paper's 20 000 episodes, 20 evaluations per seed at eval_every 400."""
 
 
 def _setting(group: Group) -> str:
@@ -41,6 +50,23 @@ def _setting(group: Group) -> str:
         measure = ", noise-free measure" if options.constraint_measure == "deterministic" else ""
         return f"local ≥ {options.local_constraint:g}{measure}"
     return f"weight {options.global_weight:g}"
+
+
+def late_evaluations(group: Group, fraction: float = LATE_FRACTION) -> dict | None:
+    """{metric: summary_stats over seeds of each seed's mean periodic evaluation at episodes past (1 − fraction) of
+    the last evaluated one}, with `evaluations`: how many points each seed's mean is of. None without any."""
+    curves = group_curves(group, "eval")
+    if curves.episodes.size == 0:
+        return None
+    late = curves.episodes > (1.0 - fraction) * curves.episodes[-1]
+    result = {}
+    for m in RETURNS:
+        values = curves.values[m][:, late]
+        seen = ~np.isnan(values).all(axis=1)
+        if not seen.any():
+            return None
+        result[m] = summary_stats([float(v) for v in np.nanmean(values[seen], axis=1)])
+    return {**result, "evaluations": int(late.sum())}
 
 
 def _dominance(x: Group, y: Group) -> dict:
@@ -85,7 +111,7 @@ def _verdict(rows: dict, front_of_loser: list[str]) -> tuple[str, list]:
 
 def pareto_rows(groups: list[Group]) -> list[dict]:
     """Per single-scenario task with experiments of both families: {task, points: [{label, family, setting, seeds,
-    metrics: {global_return, local_return: summary_stats}, on_front}], fronts: {family: [label]},
+    metrics: {global_return, local_return: summary_stats}, late: `late_evaluations`, on_front}], fronts: {family: [label]},
     versus: {maddpg label: {de_maddpg label: `_dominance`}}, verdicts: {"de_maddpg over maddpg": ..., "maddpg over
     de_maddpg": ...} ({verdict, by: [[x, [y, ...]]]}), baselines: `baseline_levels`}."""
     single = [g for g in groups if not g.multi and not g.config.task.env and g.config.algorithm.algo in FAMILIES]
@@ -99,7 +125,8 @@ def pareto_rows(groups: list[Group]) -> list[dict]:
         points, fronts = [], {}
         for family, family_groups in by_family.items():
             family_points = [{"label": g.label, "family": family, "setting": _setting(g), "seeds": len(g.final_scores(RETURNS[0])),
-                              "metrics": {m: summary_stats(g.final_scores(m)) for m in RETURNS}} for g in family_groups]
+                              "metrics": {m: summary_stats(g.final_scores(m)) for m in RETURNS},
+                              "late": late_evaluations(g)} for g in family_groups]
             fronts[family] = front(family_points)
             points += [{**p, "on_front": p["label"] in fronts[family]} for p in family_points]
         versus = {x.label: {y.label: _dominance(x, y) for y in by_family["de_maddpg"]} for x in by_family["maddpg"]}
@@ -126,6 +153,12 @@ def _stat(stats: dict) -> str:
     return f"{stats['mean']:+.3f}" + ("" if stats["ci95"] is None else f" ± {stats['ci95']:.3f}")
 
 
+def _late(late: dict | None) -> str:
+    if late is None:
+        return "n/a"
+    return f"{_stat(late['global_return'])} / {_stat(late['local_return'])} ({late['evaluations']} per seed)"
+
+
 def pareto_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> list[str]:
     """The "Both returns at once" section (nothing when no task has both families)."""
     if not rows:
@@ -136,17 +169,21 @@ def pareto_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> l
              "difference's 95% CI above 0: paired per seed on the same evaluation episodes where the two share "
              "them, else the difference of means with √(h_x² + h_y²) (*unpaired*). A family's front is its points "
              "that none of its others beats on both means; one front dominates the other when one of its points "
-             "dominates every point of the other's front, and reaches beyond it when it dominates at least one.", ""]
+             "dominates every point of the other's front, and reaches beyond it when it dominates at least one. "
+             f"*Late evaluations*: per seed, the mean of the periodic evaluations over the last {LATE_FRACTION:.0%} of "
+             "training, then mean ± 95% t half-width over seeds (global / local): the check on a lucky final draw.", ""]
     images = dict(figures)
     for row in rows:
         body = [[p["label"], FAMILIES[p["family"]], p["setting"], str(p["seeds"]), _stat(p["metrics"]["global_return"]),
-                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else ""] for p in row["points"]]
+                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p.get("late"))]
+                for p in row["points"]]
         for policy, by_metric in row["baselines"].items():
             if all(m in by_metric for m in RETURNS):
                 body.append([policy, "scripted", "", str(by_metric[RETURNS[0]][1])]
-                            + [f"{by_metric[m][0]:+.3f}" for m in RETURNS] + [""])
+                            + [f"{by_metric[m][0]:+.3f}" for m in RETURNS] + ["", ""])
         lines += [f"**{row['task']}**", ""] + md_table(
-            ["experiment", "family", "setting", "seeds", "global return", "local return", "on its front"], body) + [""]
+            ["experiment", "family", "setting", "seeds", "global return", "local return", "on its front",
+             "late evaluations"], body) + [""]
         for key, v in row["verdicts"].items():
             winner, loser = (FAMILIES[f].split(" (")[0] for f in key.split(" over "))
             by = "; ".join(f"{x} above and right of {', '.join(ys)}" for x, ys in v["by"])
@@ -240,4 +277,4 @@ def plot_pareto(rows: list[dict], out_dir: str) -> list[tuple[str, list[str]]]:
     return save_task_figures(rows, out_dir, "pareto", pareto_figure)
 
 
-__all__ = ["FAMILIES", "front", "pareto_figure", "pareto_markdown", "pareto_rows", "pareto_view", "plot_pareto"]
+__all__ = ["FAMILIES", "LATE_FRACTION", "front", "late_evaluations", "pareto_figure", "pareto_markdown", "pareto_rows", "pareto_view", "plot_pareto"]
