@@ -192,3 +192,26 @@ def test_each_point_carries_its_late_periodic_evaluations_by_hand(tmp_path):
     assert w1["evaluations"] == 1 and w1["global_return"]["mean"] == pytest.approx(-0.995)
     text = open(tmp_path / "out" / "report.md").read()
     assert f"| -1.000 ± {t_half([-0.9, -1.1]):.3f} / -3.000 ± {t_half([-2.5, -3.5]):.3f} (2 per seed) |" in text
+
+
+def test_a_figure_saved_twice_is_byte_identical(tmp_path):
+    """No date in the SVG and element ids hashed from the file's stem: regenerating a report leaves unchanged figures
+    unchanged in git."""
+    import matplotlib.pyplot as plt
+
+    from demaddpg.tools.report.figures import save_figure
+
+    row = {"task": "street", "baselines": {}, "points": [
+        {**point("a", -3.3, -0.7), "family": "maddpg", "setting": "α 0.714", "on_front": True},
+        {**point("b", -2.9, -0.4), "family": "de_maddpg", "setting": "weight 1", "on_front": True}]}
+    for p in row["points"]:
+        for m in p["metrics"].values():
+            m["ci95"] = 0.2
+    for out in ("one", "two"):
+        (tmp_path / out).mkdir()
+        fig = pareto_figure(row)
+        assert save_figure(fig, str(tmp_path / out), "pareto__street") == ["pareto__street.png", "pareto__street.svg"]
+        plt.close(fig)
+    for name in ("pareto__street.png", "pareto__street.svg"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+    assert b"<dc:date>" not in (tmp_path / "one" / "pareto__street.svg").read_bytes()

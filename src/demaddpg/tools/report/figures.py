@@ -65,11 +65,15 @@ def slug(text: str) -> str:
 
 
 def save_figure(fig, out_dir: str, stem: str) -> list[str]:
-    """`stem`.png and `stem`.svg in `out_dir`, written atomically; returns the file names."""
+    """`stem`.png and `stem`.svg in `out_dir`, written atomically; returns the file names. The SVG carries no date
+    and its element ids are hashed from `stem`, so that a regenerated report rewrites only the figures that changed."""
+    import matplotlib
+
     names = []
     for ext in ("png", "svg"):
         buf = io.BytesIO()
-        fig.savefig(buf, format=ext, dpi=110)
+        with matplotlib.rc_context({"svg.hashsalt": stem}):
+            fig.savefig(buf, format=ext, dpi=110, metadata={"Date": None} if ext == "svg" else None)
         rundir.atomic_write(os.path.join(out_dir, f"{stem}.{ext}"), buf.getvalue())
         names.append(f"{stem}.{ext}")
     return names
