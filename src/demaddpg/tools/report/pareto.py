@@ -175,7 +175,7 @@ def pareto_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> l
     images = dict(figures)
     for row in rows:
         body = [[p["label"], FAMILIES[p["family"]], p["setting"], str(p["seeds"]), _stat(p["metrics"]["global_return"]),
-                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p.get("late"))]
+                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p["late"])]
                 for p in row["points"]]
         for policy, by_metric in row["baselines"].items():
             if all(m in by_metric for m in RETURNS):
