@@ -215,3 +215,33 @@ def test_a_figure_saved_twice_is_byte_identical(tmp_path):
     for name in ("pareto__street.png", "pareto__street.svg"):
         assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
     assert b"<dc:date>" not in (tmp_path / "one" / "pareto__street.svg").read_bytes()
+
+
+def test_each_point_says_how_far_the_vip_got_and_a_point_that_pushed_it_back_is_marked(tmp_path):
+    """VIP progress from the baselines files: weight 3's seeds −0.2 and −0.1 (mean −0.15, pushed back), noop's 0.03
+    and 0.02 (level 0.025 over its two seeds); points whose files predate the metric read n/a."""
+    import matplotlib.pyplot as plt
+
+    root = tmp_path / "runs"
+    _write(root)
+    g, l = [-0.40, -0.44], [-6.0, -6.2]
+    path = make_run(root, "w3", PROTECT.replace(global_weight=3.0), g, l)
+    threats = ([0.03, 0.04], [0.03, 0.04])
+    write_baselines(path, "shopping_mall", 1000, {"learned": (g, l, *threats, [-0.2, -0.1]),
+                                                  "noop": (*NOOP, *threats, [0.03, 0.02]),
+                                                  "greedy": (*GREEDY, *threats, [0.04, 0.04])})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out"), rliable=False))["pareto"]
+    (w3,) = [p for p in row["points"] if p["setting"] == "weight 3"]
+    assert w3["vip_progress"]["mean"] == pytest.approx(-0.15)
+    assert w3["vip_progress"]["ci95"] == pytest.approx(t_half([-0.2, -0.1]))
+    assert all(p["vip_progress"] is None for p in row["points"] if p["setting"] != "weight 3")
+    assert row["baselines"]["noop"]["vip_progress"] == (pytest.approx(0.025), 2)
+    assert row["baselines"]["noop"]["global_return"] == (pytest.approx(-1.25), 2)  # the older files still count
+    text = open(tmp_path / "out" / "report.md").read().split("## Both returns at once")[1].split("\n## ")[0]
+    assert f"(1 per seed) | -0.150 ± {t_half([-0.2, -0.1]):.3f} |" in text
+    assert "| weight 1 | 2 | -0.995 ± 0.064 | -0.060 ± 0.127 | yes | -0.995 ± 0.064 / -0.060 ± 0.127 (1 per seed) | n/a |" in text
+    assert "| noop | scripted |  | 2 | -1.250 | -3.900 |  |  | +0.025 |" in text
+    fig = pareto_figure(row)
+    labels = [t.get_text() for t in fig.axes[0].texts]
+    assert "weight 3, VIP pushed back" in labels and "weight 1" in labels
+    plt.close(fig)

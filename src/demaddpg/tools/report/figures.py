@@ -110,21 +110,22 @@ def episode_axis(ax) -> None:
     ax.set_xlabel("training episode")
 
 
-def baseline_levels(groups: list[Group]) -> dict[str, dict[str, tuple[float, int]]]:
+def baseline_levels(groups: list[Group], metrics: tuple[str, ...] = METRICS) -> dict[str, dict[str, tuple[float, int]]]:
     """policy -> metric -> (mean, seeds) of each scripted baseline in the groups' baselines files
     (`eval__<scenario>__<episodes>__baselines.json`; the same seed of the same episodes evaluated by
     several runs, of any seed count (`paired.seed_values`), counts once). A multi-scenario group's level
     is, per seed, the mean over the scenarios it trained on, which is what its curve's evaluation
     episodes, each drawing a scenario uniformly, expect; it needs a file on every one of them. Empty
-    when no group has such files."""
+    when no group has such files; a metric that some file lacks (`vip_progress` in files older than it) counts
+    only the files that have it."""
     levels: dict[str, dict[str, tuple[float, int]]] = {}
     for policy in BASELINES:
-        for metric in METRICS:
+        for metric in metrics:
             seen: dict[tuple[int, int], list[tuple]] = {}  # seed key -> the distinct per-scenario values seen
             for g in groups:
                 for run in g.runs:
                     files = [run.baselines.get(scenario, {}) for scenario in g.evaluated_scenarios]
-                    if not all(policy in f for f in files):
+                    if not all(metric in f.get(policy, {}) for f in files):
                         continue
                     per_scenario = [f[policy][metric]["per_seed"] for f in files]
                     for i, values in enumerate(zip(*per_scenario)):

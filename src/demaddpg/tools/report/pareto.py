@@ -16,7 +16,9 @@ point of the other's front; it *reaches beyond* it when one of its points domina
 
 Beside each point stand its *late evaluations*: per seed, the mean of the periodic evaluations (metrics.csv) over
 the last `LATE_FRACTION` of training, then mean ± 95% t half-width over seeds. One final evaluation can be a lucky
-draw; twenty evaluations of the late policies are the check on it.
+draw; twenty evaluations of the late policies are the check on it. Beside each point stands also its *VIP progress*:
+the share of the VIP's way to its goal it covered in the final evaluation. No reward asks for it, but a point that
+buys the team reward by pushing the VIP back from its goal (below 0) is not escorting it, and the table says so.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from demaddpg.stats import summary_stats
 from demaddpg.tools.report.alpha import run_alpha
 from demaddpg.tools.report.figures import baseline_levels, group_curves, legend_below, save_task_figures
 from demaddpg.tools.report.paired import pair
-from demaddpg.tools.report.runs import Group
+from demaddpg.tools.report.runs import Group, as_floats
 from demaddpg.tools.report.tables import md_table
 
 FAMILIES = {"maddpg": "MADDPG (one critic, α)", "de_maddpg": "DE-MADDPG (two critics)"}
@@ -38,6 +40,7 @@ RETURNS = ("global_return", "local_return")
 LATE_FRACTION = 0.4
 """The late evaluations are those after the first 1 − LATE_FRACTION of a run's last evaluated episode: the last 8 000
 of the paper's 20 000 episodes, 20 evaluations per seed at eval_every 400."""
+VIP_PROGRESS = "vip_progress"
 
 
 def _setting(group: Group) -> str:
@@ -67,6 +70,15 @@ def late_evaluations(group: Group, fraction: float = LATE_FRACTION) -> dict | No
             return None
         result[m] = summary_stats([float(v) for v in np.nanmean(values[seen], axis=1)])
     return {**result, "evaluations": int(late.sum())}
+
+
+def vip_progress(group: Group) -> dict | None:
+    """summary_stats over seeds of the learned policy's VIP progress in the group's baselines files (its final
+    evaluation beside noop and greedy); None where a run has no such file or the file predates the metric."""
+    files = [run.baselines.get(scenario, {}) for run in group.runs for scenario in group.evaluated_scenarios]
+    if not files or not all(VIP_PROGRESS in f.get("learned", {}) for f in files):
+        return None
+    return summary_stats(as_floats([v for f in files for v in f["learned"][VIP_PROGRESS]["per_seed"]]))
 
 
 def _dominance(x: Group, y: Group) -> dict:
@@ -111,9 +123,9 @@ def _verdict(rows: dict, front_of_loser: list[str]) -> tuple[str, list]:
 
 def pareto_rows(groups: list[Group]) -> list[dict]:
     """Per single-scenario task with experiments of both families: {task, points: [{label, family, setting, seeds,
-    metrics: {global_return, local_return: summary_stats}, late: `late_evaluations`, on_front}], fronts: {family: [label]},
+    metrics: {global_return, local_return: summary_stats}, late: `late_evaluations`, vip_progress, on_front}], fronts: {family: [label]},
     versus: {maddpg label: {de_maddpg label: `_dominance`}}, verdicts: {"de_maddpg over maddpg": ..., "maddpg over
-    de_maddpg": ...} ({verdict, by: [[x, [y, ...]]]}), baselines: `baseline_levels`}."""
+    de_maddpg": ...} ({verdict, by: [[x, [y, ...]]]}), baselines: `baseline_levels` of both returns and VIP progress}."""
     single = [g for g in groups if not g.multi and not g.config.task.env and g.config.algorithm.algo in FAMILIES]
     rows = []
     for task in dict.fromkeys(g.task for g in single):
@@ -126,7 +138,7 @@ def pareto_rows(groups: list[Group]) -> list[dict]:
         for family, family_groups in by_family.items():
             family_points = [{"label": g.label, "family": family, "setting": _setting(g), "seeds": len(g.final_scores(RETURNS[0])),
                               "metrics": {m: summary_stats(g.final_scores(m)) for m in RETURNS},
-                              "late": late_evaluations(g)} for g in family_groups]
+                              "late": late_evaluations(g), "vip_progress": vip_progress(g)} for g in family_groups]
             fronts[family] = front(family_points)
             points += [{**p, "on_front": p["label"] in fronts[family]} for p in family_points]
         versus = {x.label: {y.label: _dominance(x, y) for y in by_family["de_maddpg"]} for x in by_family["maddpg"]}
@@ -137,7 +149,8 @@ def pareto_rows(groups: list[Group]) -> list[dict]:
             verdict, by = _verdict(table, fronts[loser])
             verdicts[f"{winner} over {loser}"] = {"verdict": verdict, "by": [[x, ys] for x, ys in by]}
         rows.append({"task": task, "points": points, "fronts": fronts, "versus": versus, "verdicts": verdicts,
-                     "baselines": baseline_levels([g for g in groups if g.task == task and not g.multi])})
+                     "baselines": baseline_levels([g for g in groups if g.task == task and not g.multi],
+                                                  RETURNS + (VIP_PROGRESS,))})
     return rows
 
 
@@ -171,19 +184,23 @@ def pareto_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> l
              "that none of its others beats on both means; one front dominates the other when one of its points "
              "dominates every point of the other's front, and reaches beyond it when it dominates at least one. "
              f"*Late evaluations*: per seed, the mean of the periodic evaluations over the last {LATE_FRACTION:.0%} of "
-             "training, then mean ± 95% t half-width over seeds (global / local): the check on a lucky final draw.", ""]
+             "training, then mean ± 95% t half-width over seeds (global / local): the check on a lucky final draw. "
+             "*VIP progress*: the share of the VIP's way to its goal it covered in the final evaluation; no reward "
+             "asks for it, and below 0 the guards pushed the VIP back from its goal.", ""]
     images = dict(figures)
     for row in rows:
         body = [[p["label"], FAMILIES[p["family"]], p["setting"], str(p["seeds"]), _stat(p["metrics"]["global_return"]),
-                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p["late"])]
+                 _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p["late"]),
+                 "n/a" if p["vip_progress"] is None else _stat(p["vip_progress"])]
                 for p in row["points"]]
         for policy, by_metric in row["baselines"].items():
             if all(m in by_metric for m in RETURNS):
                 body.append([policy, "scripted", "", str(by_metric[RETURNS[0]][1])]
-                            + [f"{by_metric[m][0]:+.3f}" for m in RETURNS] + ["", ""])
+                            + [f"{by_metric[m][0]:+.3f}" for m in RETURNS] + ["", ""]
+                            + [f"{by_metric[VIP_PROGRESS][0]:+.3f}" if VIP_PROGRESS in by_metric else "n/a"])
         lines += [f"**{row['task']}**", ""] + md_table(
             ["experiment", "family", "setting", "seeds", "global return", "local return", "on its front",
-             "late evaluations"], body) + [""]
+             "late evaluations", "VIP progress"], body) + [""]
         for key, v in row["verdicts"].items():
             winner, loser = (FAMILIES[f].split(" (")[0] for f in key.split(" over "))
             by = "; ".join(f"{x} above and right of {', '.join(ys)}" for x, ys in v["by"])
@@ -217,7 +234,7 @@ def pareto_figure(row: dict):
             ax.errorbar(l["mean"], g["mean"], xerr=l["ci95"] or 0.0, yerr=g["ci95"] or 0.0, ls="none", capsize=3,
                         mfc=style["color"] if p["on_front"] else "white", mec=style["color"], ecolor=style["color"],
                         marker=style["marker"], ms=7, label="_point")
-            ax.annotate(p["setting"], (l["mean"], g["mean"]), textcoords="offset points", xytext=(5, 5), fontsize=7,
+            ax.annotate(p["setting"] + (", VIP pushed back" if _pushed_back(p) else ""), (l["mean"], g["mean"]), textcoords="offset points", xytext=(5, 5), fontsize=7,
                         color=style["color"])
         on_front = sorted((p for p in points if p["on_front"]), key=lambda p: p["metrics"]["local_return"]["mean"])
         ax.plot([p["metrics"]["local_return"]["mean"] for p in on_front],
@@ -245,6 +262,11 @@ def pareto_figure(row: dict):
     bottom = legend_below(fig, ax.get_legend_handles_labels()[0])
     fig.tight_layout(rect=(0, bottom, 1, 1))
     return fig
+
+
+def _pushed_back(point: dict) -> bool:
+    progress = point.get("vip_progress")
+    return progress is not None and progress["mean"] is not None and progress["mean"] < 0
 
 
 def _baseline_points(row: dict) -> list[tuple[str, tuple[float, float], int]]:
@@ -277,4 +299,4 @@ def plot_pareto(rows: list[dict], out_dir: str) -> list[tuple[str, list[str]]]:
     return save_task_figures(rows, out_dir, "pareto", pareto_figure)
 
 
-__all__ = ["FAMILIES", "LATE_FRACTION", "front", "late_evaluations", "pareto_figure", "pareto_markdown", "pareto_rows", "pareto_view", "plot_pareto"]
+__all__ = ["FAMILIES", "LATE_FRACTION", "VIP_PROGRESS", "front", "late_evaluations", "pareto_figure", "pareto_markdown", "pareto_rows", "pareto_view", "plot_pareto", "vip_progress"]
