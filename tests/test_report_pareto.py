@@ -245,3 +245,12 @@ def test_each_point_says_how_far_the_vip_got_and_a_point_that_pushed_it_back_is_
     labels = [t.get_text() for t in fig.axes[0].texts]
     assert "weight 3, VIP pushed back" in labels and "weight 1" in labels
     plt.close(fig)
+    # a point of runs of which only some have it: over those seeds, and said so
+    more = make_run(root, "w3_more", PROTECT.replace(global_weight=3.0, seed=7, seeds=1), [-0.5], [-6.1])
+    write_baselines(more, "shopping_mall", 1000, {"learned": ([-0.5], [-6.1]), "noop": ([-1.2], [-4.0]),
+                                                  "greedy": ([-0.9], [-3.5])})
+    (row,) = write_report(ReportConfig(runs=str(root), out=str(tmp_path / "out2"), rliable=False))["pareto"]
+    (w3,) = [p for p in row["points"] if p["setting"] == "weight 3"]
+    assert w3["seeds"] == 3 and w3["vip_progress"]["per_seed"] == pytest.approx([-0.2, -0.1])
+    text = open(tmp_path / "out2" / "report.md").read()
+    assert f"(1 per seed) | -0.150 ± {t_half([-0.2, -0.1]):.3f} (2 of 3 seeds) |" in text

@@ -74,11 +74,11 @@ def late_evaluations(group: Group, fraction: float = LATE_FRACTION) -> dict | No
 
 def vip_progress(group: Group) -> dict | None:
     """summary_stats over seeds of the learned policy's VIP progress in the group's baselines files (its final
-    evaluation beside noop and greedy); None where a run has no such file or the file predates the metric."""
+    evaluation beside noop and greedy) that hold it: files written before the metric existed lack it, so it may be
+    of fewer seeds than the point (`per_seed` says how many). None where no file holds it."""
     files = [run.baselines.get(scenario, {}) for run in group.runs for scenario in group.evaluated_scenarios]
-    if not files or not all(VIP_PROGRESS in f.get("learned", {}) for f in files):
-        return None
-    return summary_stats(as_floats([v for f in files for v in f["learned"][VIP_PROGRESS]["per_seed"]]))
+    values = [v for f in files if VIP_PROGRESS in f.get("learned", {}) for v in f["learned"][VIP_PROGRESS]["per_seed"]]
+    return summary_stats(as_floats(values)) if values else None
 
 
 def _dominance(x: Group, y: Group) -> dict:
@@ -166,6 +166,13 @@ def _stat(stats: dict) -> str:
     return f"{stats['mean']:+.3f}" + ("" if stats["ci95"] is None else f" ± {stats['ci95']:.3f}")
 
 
+def _progress(progress: dict | None, seeds: int) -> str:
+    if progress is None:
+        return "n/a"
+    known = len(progress["per_seed"])
+    return _stat(progress) + ("" if known == seeds else f" ({known} of {seeds} seeds)")
+
+
 def _late(late: dict | None) -> str:
     if late is None:
         return "n/a"
@@ -191,7 +198,7 @@ def pareto_markdown(rows: list[dict], figures: list[tuple[str, list[str]]]) -> l
     for row in rows:
         body = [[p["label"], FAMILIES[p["family"]], p["setting"], str(p["seeds"]), _stat(p["metrics"]["global_return"]),
                  _stat(p["metrics"]["local_return"]), "yes" if p["on_front"] else "", _late(p["late"]),
-                 "n/a" if p["vip_progress"] is None else _stat(p["vip_progress"])]
+                 _progress(p["vip_progress"], p["seeds"])]
                 for p in row["points"]]
         for policy, by_metric in row["baselines"].items():
             if all(m in by_metric for m in RETURNS):
