@@ -41,6 +41,7 @@ LATE_FRACTION = 0.4
 """The late evaluations are those after the first 1 − LATE_FRACTION of a run's last evaluated episode: the last 8 000
 of the paper's 20 000 episodes, 20 evaluations per seed at eval_every 400."""
 VIP_PROGRESS = "vip_progress"
+"""The evaluation files' VIP progress: (d_0 − d_end) / d_0 of the VIP's distance to its goal, below 0 pushed back."""
 
 
 def _setting(group: Group) -> str:
@@ -123,9 +124,10 @@ def _verdict(rows: dict, front_of_loser: list[str]) -> tuple[str, list]:
 
 def pareto_rows(groups: list[Group]) -> list[dict]:
     """Per single-scenario task with experiments of both families: {task, points: [{label, family, setting, seeds,
-    metrics: {global_return, local_return: summary_stats}, late: `late_evaluations`, vip_progress, on_front}], fronts: {family: [label]},
-    versus: {maddpg label: {de_maddpg label: `_dominance`}}, verdicts: {"de_maddpg over maddpg": ..., "maddpg over
-    de_maddpg": ...} ({verdict, by: [[x, [y, ...]]]}), baselines: `baseline_levels` of both returns and VIP progress}."""
+    metrics: {global_return, local_return: summary_stats}, late: `late_evaluations`, vip_progress: `vip_progress`,
+    on_front}], fronts: {family: [label]}, versus: {maddpg label: {de_maddpg label: `_dominance`}}, verdicts:
+    {"de_maddpg over maddpg": ..., "maddpg over de_maddpg": ...} ({verdict, by: [[x, [y, ...]]]}), baselines:
+    `baseline_levels` of both returns and VIP progress}."""
     single = [g for g in groups if not g.multi and not g.config.task.env and g.config.algorithm.algo in FAMILIES]
     rows = []
     for task in dict.fromkeys(g.task for g in single):
@@ -241,7 +243,8 @@ def pareto_figure(row: dict):
             ax.errorbar(l["mean"], g["mean"], xerr=l["ci95"] or 0.0, yerr=g["ci95"] or 0.0, ls="none", capsize=3,
                         mfc=style["color"] if p["on_front"] else "white", mec=style["color"], ecolor=style["color"],
                         marker=style["marker"], ms=7, label="_point")
-            ax.annotate(p["setting"] + (", VIP pushed back" if _pushed_back(p) else ""), (l["mean"], g["mean"]), textcoords="offset points", xytext=(5, 5), fontsize=7,
+            label = p["setting"] + (", VIP pushed back" if _pushed_back(p) else "")
+            ax.annotate(label, (l["mean"], g["mean"]), textcoords="offset points", xytext=(5, 5), fontsize=7,
                         color=style["color"])
         on_front = sorted((p for p in points if p["on_front"]), key=lambda p: p["metrics"]["local_return"]["mean"])
         ax.plot([p["metrics"]["local_return"]["mean"] for p in on_front],
