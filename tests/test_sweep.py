@@ -27,7 +27,10 @@ from demaddpg.training.rundir import is_finished, read_config
 pytestmark = pytest.mark.usefixtures("fast_compile")
 
 WORKERS = Layout(vmap_seeds=False, workers=2)
-SMOKE_IDS = [f"shopping_mall/{v}/seed{k}" for v in ("de_maddpg+td3+per", "maddpg") for k in (0, 1)]
+SMOKE_VARIANTS = ("maddpg",)
+"""The local sweep's grid: the smoke preset narrowed to its cheaper cell (a second cell would compile a second
+program in each worker and test nothing more)."""
+SMOKE_IDS = [f"shopping_mall/maddpg/seed{k}" for k in (0, 1)]
 TABLE_I_COLUMNS = {"de_maddpg+td3+per", "de_maddpg+td3", "de_maddpg+per", "de_maddpg", "maddpg", "ddpg"}
 TABLE_III_COLUMNS = {"de_maddpg+uvfa+td3+per", "de_maddpg+uvfa+td3", "de_maddpg+uvfa+per", "de_maddpg+uvfa",
                      "maddpg+uvfa", "ddpg+uvfa"}
@@ -69,9 +72,9 @@ def mtimes(root, skip=("status.json",)):
 
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory, fast_compile):
-    """The smoke preset on the local backend: 2 cells x 2 seeds in 2 single-threaded worker processes."""
+    """The smoke preset's MADDPG cell on the local backend: 2 seeds in 2 single-threaded worker processes."""
     out = str(tmp_path_factory.mktemp("sweep") / "smoke")
-    return out, run_sweep("smoke", out, layout=WORKERS, progress=False)
+    return out, run_sweep("smoke", out, variants=SMOKE_VARIANTS, layout=WORKERS, progress=False)
 
 
 def test_paper_presets_are_the_papers_grids(tmp_path):
@@ -229,20 +232,20 @@ def test_local_sweep_trains_every_unit_in_its_own_run_directory(local_sweep, cap
 
     main(["sweep", "--status", out])
     status = capsys.readouterr().out
-    assert "cells done: 100%" in status and "| 2/2" in status
-    assert "done 4, running 0, failed 0, interrupted 0, pending 0" in status
+    assert "cells done: 100%" in status and "| 1/1" in status
+    assert "done 2, running 0, failed 0, interrupted 0, pending 0" in status
     for unit_id in SMOKE_IDS:
         assert any(line.split()[:2] == [unit_id, "done"] and "8/8" in line for line in status.splitlines())
 
     # A rerun finds every unit finished and runs none of them again: no file of the sweep changes.
     before = mtimes(out)
-    main(["sweep", "--preset", "smoke", "--out", out, "--workers", "2", "--no-progress"])
-    assert "0 done, 0 stopped after --max-chunks, 0 failed, 4 already done" in capsys.readouterr().out
+    main(["sweep", "--preset", "smoke", "--out", out, "--variants", "maddpg", "--workers", "2", "--no-progress"])
+    assert "0 done, 0 stopped after --max-chunks, 0 failed, 2 already done" in capsys.readouterr().out
     assert mtimes(out) == before
     with open(os.path.join(out, "status.json")) as f:
         assert all(entry["attempts"] == 1 for entry in json.load(f)["units"].values())
     # Another grid in the same directory is refused with the command that finishes this one.
-    with pytest.raises(SystemExit, match=r"holds another sweep .* `demaddpg sweep --preset smoke --out .* --workers 2`"):
+    with pytest.raises(SystemExit, match=r"holds another sweep .* `demaddpg sweep --preset smoke --out .* --variants maddpg --workers 2`"):
         main(["sweep", "--preset", "smoke", "--out", out, "--seeds", "3"])
 
 
@@ -366,7 +369,7 @@ def test_ray_backend_runs_the_same_units_to_the_same_results(local_sweep, tmp_pa
     out = str(tmp_path / "ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        summary = run_sweep("smoke", out, backend="ray", layout=WORKERS, progress=False)
+        summary = run_sweep("smoke", out, variants=SMOKE_VARIANTS, backend="ray", layout=WORKERS, progress=False)
         assert sorted(summary.results) == sorted(SMOKE_IDS) and summary.failed == []
         for unit_id in SMOKE_IDS:
             result = summary.results[unit_id]
@@ -375,7 +378,7 @@ def test_ray_backend_runs_the_same_units_to_the_same_results(local_sweep, tmp_pa
             # One code path: a Ray task trains exactly what a local worker trains.
             assert_same_run(run_dir(out, unit_id), run_dir(reference, unit_id))
         before = mtimes(out)
-        again = run_sweep("smoke", out, backend="ray", layout=WORKERS, progress=False)
+        again = run_sweep("smoke", out, variants=SMOKE_VARIANTS, backend="ray", layout=WORKERS, progress=False)
         assert again.results == {} and sorted(again.skipped) == sorted(SMOKE_IDS) and mtimes(out) == before
     finally:
         ray.shutdown()

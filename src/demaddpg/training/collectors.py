@@ -101,8 +101,10 @@ def make_store_and_train(config: TrainConfig, plan: Plan, spec: AlgoSpec, replay
         learner, buffer, losses = algo.train_phase(spec, replay, learner, buffer, k_phase, beta)
         return learner, buffer, key, losses
 
-    train_seeds = jax.vmap(train_seed, in_axes=(0, 0, 0, None))
+    # Jitted so that the shape probe below and the cond trace it once (jit's trace cache); inside the chunk it inlines.
+    train_seeds = jax.jit(jax.vmap(train_seed, in_axes=(0, 0, 0, None)))
 
+    @jax.jit
     def store_and_train(state: TrainState, transitions: Transition):
         buffer = jax.vmap(replay.add)(state.buffer, transitions)
         beta = per_beta(config, plan, state.segment)
@@ -257,7 +259,7 @@ def jax_trainer(config: TrainConfig, env=None) -> Trainer:
         measured = constraint_episodes(ended, ret_l, config.de_maddpg.constraint_measure)
         return carry, key, flat, (ended.sum(), ret_g.sum(), ret_l.sum()), measured
 
-    rollout_seeds = jax.vmap(rollout_seed, in_axes=(0, 0, 0, None))
+    rollout_seeds = jax.jit(jax.vmap(rollout_seed, in_axes=(0, 0, 0, None)))  # traced once: see `chunk`
     evaluate_seeds = jax.jit(lambda actors, keys, episodes: evaluate_jax(spec, env, actors, keys, episodes),
                              static_argnums=2)
 
