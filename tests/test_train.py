@@ -89,6 +89,22 @@ def test_schedules_give_the_documented_update_counts():
     assert (ddpg.critic_steps, ddpg.actor_steps) == (16, 16)
 
 
+def test_a_process_builds_one_trainer_per_experiment_and_each_keeps_its_own_config():
+    from demaddpg.training import loop
+
+    first = make_trainer(TINY.replace(run_root="a", seed=3, progress=True, checkpoint_every=2))
+    again = make_trainer(TINY.replace(run_root="b", seed=5))
+    # The same jitted pieces (traced and compiled once), each handed out with the config it was asked for.
+    assert again.init is first.init and again.run_chunk is first.run_chunk and again.evaluate is first.evaluate
+    assert (first.config.run.run_root, first.config.run.seed, first.config.run.checkpoint_every) == ("a", 3, 2)
+    assert (again.config.run.run_root, again.config.run.seed, again.config.run.checkpoint_every) == ("b", 5, 1)
+    # Anything the programs depend on is another experiment.
+    for change in ({"seeds": 3}, {"hidden": (8,)}, {"episodes": 12}, {"env_overrides": {"layout": "reference"}}):
+        other = make_trainer(TINY.replace(**change))
+        assert other.init is not first.init and other.config == resolve(TINY.replace(**change))
+    assert len(loop._kept_trainers) <= loop.KEPT_TRAINERS
+
+
 def test_a_run_that_would_never_train_is_refused_and_a_short_default_warm_up_shortened():
     with pytest.raises(ValueError, match=r"never train: learning_starts \(25000\) >= all the transitions it collects "
                                          r"\(25000 = 1000 episodes x 25 steps\)"):

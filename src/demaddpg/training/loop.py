@@ -10,8 +10,11 @@ ends where an uninterrupted run ends.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
@@ -40,7 +43,7 @@ def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None
     """
     config = resolve_with(config, env_fn)
     if not config.task.env:
-        return jax_trainer(config)
+        return built_in_trainer(config)
     from demaddpg.training.host_env import cached_own_factory, own_jax_env, take_probe
 
     factory = env_fn if env_fn is not None else cached_own_factory(config)
@@ -48,6 +51,25 @@ def make_trainer(config: TrainConfig, env_fn: Callable[[], object] | None = None
     if jax_env is not None:
         return jax_trainer(config, jax_env)
     return host_trainer(config, factory, first_env=take_probe(factory))
+
+
+KEPT_TRAINERS = 8
+"""How many built-in trainers a process keeps for `built_in_trainer` (each holds its compiled programs)."""
+
+_kept_trainers: OrderedDict[str, Trainer] = OrderedDict()
+
+
+def built_in_trainer(config: TrainConfig) -> Trainer:
+    """`jax_trainer(config)` of a resolved config on the built-in scenarios, the same pieces again for a config
+    that differs only in how its run is kept (run seed, run root, progress bar, checkpoint interval), so that
+    training, resuming and evaluating one experiment in one process trace and compile its programs once."""
+    neutral = config.replace(seed=0, run_root="runs", progress=False, checkpoint_every=1)
+    key = json.dumps(dataclasses.asdict(neutral), sort_keys=True)
+    trainer = _kept_trainers.pop(key, None) or jax_trainer(config)
+    _kept_trainers[key] = trainer
+    while len(_kept_trainers) > KEPT_TRAINERS:
+        _kept_trainers.popitem(last=False)
+    return trainer._replace(config=config)
 
 
 @dataclass
