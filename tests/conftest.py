@@ -8,7 +8,9 @@ import pytest
 
 # Many tests build a trainer of the same tiny config afresh (a resumed run, an uninterrupted one);
 # XLA's persistent cache compiles each identical program once per session instead of every time.
-jax.config.update("jax_compilation_cache_dir", os.path.join(tempfile.gettempdir(), "demaddpg-test-xla-cache"))
+TEST_XLA_CACHE = os.path.join(tempfile.gettempdir(), "demaddpg-test-xla-cache")
+jax.config.update("jax_compilation_cache_dir", TEST_XLA_CACHE)
+os.environ["DEMADDPG_XLA_CACHE"] = TEST_XLA_CACHE  # a `demaddpg` started by a test keeps its programs there, not in ~/.cache
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
