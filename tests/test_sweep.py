@@ -19,8 +19,8 @@ from demaddpg.tools.experiments.backends import SINGLE_THREAD_XLA_FLAGS
 from demaddpg.tools.experiments.driver import run_sweep
 from demaddpg.tools.experiments.plan import command_of, plan_units, write_or_check_plan
 from demaddpg.tools.experiments.presets import PRESETS, SMOKE_BASE, SweepPreset, Variant, algorithm
-from demaddpg.tools.experiments.status import StatusFile, format_status, sweep_status
-from demaddpg.tools.experiments.units import Layout, UnitResult, run_unit, unit_lock
+from demaddpg.tools.experiments.status import StatusFile, duration, format_status, sweep_status
+from demaddpg.tools.experiments.units import Layout, UnitResult, run_unit, training_pace, unit_lock
 from demaddpg.training import resolve
 from demaddpg.training.rundir import is_finished, read_config
 
@@ -336,16 +336,29 @@ def test_status_tells_running_failed_interrupted_and_pending_units(tmp_path):
     os.makedirs(interrupted.run_dir)
     with open(os.path.join(interrupted.run_dir, "metrics.csv"), "w") as f:
         f.write("seed,episode\n0,4\n")
+    # The running unit's metrics.csv: 2 seeds a point, the training wall time across resumes; a fast warm-up, then
+    # 2 episodes per 100 s. The pace is that of the last 4 points (the last 3: the updates' alone).
+    os.makedirs(running.run_dir)
+    with open(os.path.join(running.run_dir, "metrics.csv"), "w") as f:
+        f.write("seed,episode,wall_time\n" + "".join(f"{k},{e},{w}\n" for e, w in
+                                                    [(1, 1.0), (2, 2.0), (4, 102.0), (6, 202.0)] for k in (0, 1)))
+    assert training_pace(running.run_dir) == (202.0, (6 - 1) / (202.0 - 1.0))
+    assert training_pace(running.run_dir, points=3) == (202.0, 0.02)
+    assert training_pace(interrupted.run_dir) == (None, None)  # no wall time: it cannot tell
+    assert (duration(100.0), duration(20.0), duration(3900.0)) == ("~2m", "~1m", "~1h05m")
     with unit_lock(running):  # as run_unit holds it while it trains
         states = {s.unit.id: (s.state, s.episodes) for s in sweep_status(out)[1]}
-        assert list(states.values()) == [("running", 0), ("failed", 0), ("interrupted", 4), ("pending", 0)]
+        assert list(states.values()) == [("running", 6), ("failed", 0), ("interrupted", 4), ("pending", 0)]
         text = format_status(out)
         assert "done 0, running 1, failed 1, interrupted 1, pending 1" in text and "| 0/2" in text
+        line = next(line for line in text.splitlines() if line.split()[:2] == [running.id, "running"])
+        # 2 of 8 episodes left at the last 4 points' pace of 5 episodes per 201 s: 80 s.
+        assert line.split()[2:] == ["6/8", "0", "202.0", "~1m"]
         # A second process on the same unit (say a rerun while a killed driver's worker still trains it) gives way.
         busy = run_unit(running)
         assert busy.state == "failed" and busy.error.startswith(f"UnitBusy: {running.id} is being trained by another")
     # The lock goes with its holder: nothing is running now.
-    assert [s.state for s in sweep_status(out)[1]] == ["pending", "failed", "interrupted", "pending"]
+    assert [s.state for s in sweep_status(out)[1]] == ["interrupted", "failed", "interrupted", "pending"]
     status.end()
 
     # One driver per sweep: a second one is refused while the first is alive, not once it is gone.

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from demaddpg.tools.experiments.plan import load_units
 from demaddpg.tools.experiments.presets import PRESETS
 from demaddpg.tools.experiments.units import (
-    STATUS, UNIT_STATES, Unit, UnitResult, episodes_done, read_json, shape_problem, unit_done, unit_running,
+    STATUS, UNIT_STATES, Unit, UnitResult, episodes_done, read_json, shape_problem, training_pace, unit_done,
+    unit_running,
 )
 from demaddpg.training import rundir
 
@@ -120,13 +121,18 @@ def format_status(out: str) -> str:
     lines = [f"sweep {plan['preset']!r} in {out}: {len(cells)} cells, {len(statuses)} units ({plan['layout']} layout)",
              tqdm.format_meter(cells_done, len(cells), 0, ncols=72, prefix="cells done",
                                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt}"),
-             f"  {'unit':{width}s}  {'state':11s} {'episodes':>13s} {'attempts':>8s} {'wall s':>8s}"]
+             f"  {'unit':{width}s}  {'state':11s} {'episodes':>13s} {'attempts':>8s} {'wall s':>8s} {'left':>8s}"]
     for s in statuses:
         total = "?" if s.total_episodes is None else str(s.total_episodes)
         attempts = s.record["attempts"] if s.record else 0
-        wall = s.record.get("wall_s") if s.record and s.state != "running" else None
+        wall, left = s.record.get("wall_s") if s.record and s.state != "running" else None, ""
+        if s.state in ("running", "interrupted"):  # the run's own training time so far, and the rest at its pace
+            wall, pace = training_pace(s.unit.run_dir)
+            if pace and s.total_episodes is not None:
+                left = duration((s.total_episodes - s.episodes) / pace)
         wall = "" if wall is None else f"{wall:.1f}"
-        lines.append(f"  {s.unit.id:{width}s}  {s.state:11s} {f'{s.episodes}/{total}':>13s} {attempts:>8d} {wall:>8s}")
+        lines.append(f"  {s.unit.id:{width}s}  {s.state:11s} {f'{s.episodes}/{total}':>13s} {attempts:>8d} {wall:>8s} "
+                     f"{left:>8s}")
     counts = {state: sum(s.state == state for s in statuses) for state in UNIT_STATES}
     lines.append("  " + ", ".join(f"{state} {n}" for state, n in counts.items()))
     for s in statuses:
@@ -135,6 +141,12 @@ def format_status(out: str) -> str:
     if counts["done"] < len(statuses):
         lines.append(f"  to finish or resume: {plan['command']}")
     return "\n".join(lines)
+
+
+def duration(seconds: float) -> str:
+    """`~1h05m`, `~7m`: an estimate, to the minute."""
+    minutes = max(1, round(seconds / 60))
+    return f"~{minutes // 60}h{minutes % 60:02d}m" if minutes >= 60 else f"~{minutes}m"
 
 
 def format_presets() -> str:
@@ -157,4 +169,4 @@ def format_presets() -> str:
     return "\n".join(lines).rstrip()
 
 
-__all__ = ["StatusFile", "UnitStatus", "format_presets", "format_status", "sweep_status"]
+__all__ = ["StatusFile", "UnitStatus", "duration", "format_presets", "format_status", "sweep_status"]

@@ -130,6 +130,26 @@ def episodes_done(run_dir: str) -> int:
         return max((int(row["episode"]) for row in csv.DictReader(f)), default=0)
 
 
+def training_pace(run_dir: str, points: int = 4) -> tuple[float | None, float | None]:
+    """(training wall time so far in s, episodes per s over the last `points` evaluation points) from the run's
+    metrics.csv; its wall time counts training only, across resumes. None where it cannot tell (fewer than two
+    points for the pace)."""
+    path = os.path.join(run_dir, "metrics.csv")
+    if not os.path.isfile(path):
+        return None, None
+    walls: dict[int, float] = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            if row.get("wall_time") not in (None, ""):
+                walls[int(row["episode"])] = float(row["wall_time"])  # one row per seed, the same time
+    if not walls:
+        return None, None
+    recent = sorted(walls.items())[-points:]
+    (first_episode, first_wall), (last_episode, last_wall) = recent[0], recent[-1]
+    pace = (last_episode - first_episode) / (last_wall - first_wall) if last_wall > first_wall else None
+    return last_wall, pace
+
+
 def marker_path(sweep_dir: str, unit_id: str) -> str:
     """DIR/started/<unit>.json: who started the unit's last attempt, and when."""
     return os.path.join(sweep_dir, STARTED, unit_id.replace("/", "__") + ".json")
@@ -253,4 +273,5 @@ def shape_problem(data, fields: dict[str, type], where: str = "") -> str | None:
 
 __all__ = ["CELLS", "DEFAULT_CPU_LAYOUT", "GPU_LAYOUT", "Layout", "PLAN", "STARTED", "STATUS", "UNIT_STATES", "Unit",
            "UnitBusy", "UnitResult", "default_layout", "episodes_done", "eval_path", "lock_path", "lost_result",
-           "marker_path", "read_json", "run_unit", "shape_problem", "unit_done", "unit_lock", "unit_running"]
+           "marker_path", "read_json", "run_unit", "shape_problem", "training_pace", "unit_done", "unit_lock",
+           "unit_running"]
