@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from demaddpg.tools.cli import compilation_cache_dir
+from demaddpg.tools.compilation_cache import compilation_cache_dir
 
 
 def test_the_cache_lives_under_the_users_cache_home_unless_told_otherwise(tmp_path):
@@ -23,7 +23,7 @@ def test_the_cache_lives_under_the_users_cache_home_unless_told_otherwise(tmp_pa
 def test_a_command_line_process_writes_its_compiled_programs_to_the_cache(tmp_path):
     cache_home = tmp_path / "cache_home"
     script = ("import jax, jax.numpy as jnp\n"
-              "from demaddpg.tools.cli import use_compilation_cache\n"
+              "from demaddpg.tools.compilation_cache import use_compilation_cache\n"
               "print(use_compilation_cache())\n"
               "jax.jit(lambda x: jnp.sin(x) * 2.0)(jnp.ones(3)).block_until_ready()\n")
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_COMPILATION_CACHE", "DEMADDPG_XLA"))}
