@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+
+
 XLA_CACHE_ENV = "DEMADDPG_XLA_CACHE"
 """Where the command line keeps compiled programs: a directory, or `off` (unset: `compilation_cache_dir`'s default)."""
 
